@@ -1,0 +1,253 @@
+"""Frame and unit conversions between quadctl (SPEC §1) and MAVLink (SPEC §4).
+
+quadctl works in ENU world / FLU body, SI units; MAVLink in NED world / FRD body with
+scaled integers. This module is the one place that converts between them. It is pure and
+I/O-free. The per-message functions use plain ``math`` on tuples (they run at 500 Hz);
+geodesy uses pymap3d on the WGS84 ellipsoid.
+
+Frame conventions follow mavros ``ftf``:
+
+- world vectors (position, velocity, acceleration): ENU (x, y, z) <-> NED (y, x, -z);
+- body vectors (rates, specific force): FLU (x, y, z) <-> FRD (x, -y, -z);
+- attitude: R_ned_frd = T_enu2ned · R_enu_flu · T_flu2frd, which for ZYX Euler angles is
+  (roll, pitch, yaw) <-> (roll, -pitch, wrap_pi(pi/2 - yaw)).
+
+Integer fields: values are rounded half away from zero (2.5 -> 3, -2.5 -> -3, not
+Python's banker's rounding), then saturated to the field's integer range instead of
+letting ``struct.pack`` fail. NaN maps to 0 (the heading field maps it to UINT16_MAX,
+MAVLink's "unknown"); +/-inf saturates to the range limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import pymap3d
+
+from quadctl.state import Vec3, wrap_pi
+
+Quat = tuple[float, float, float, float]  # (w, x, y, z), Hamilton product
+
+G0 = 9.80665  # standard gravity, m/s^2, for milli-g fields
+UINT16_MAX = 65535
+
+_HALF_PI = 0.5 * math.pi
+_S = math.sqrt(0.5)
+# Rotation from ENU to NED axes (pi about (1, 1, 0)/sqrt 2): mavros NED_ENU_Q.
+_Q_ENU2NED: Quat = (0.0, _S, _S, 0.0)
+# Rotation from FLU to FRD axes (pi about x): mavros AIRCRAFT_BASELINK_Q.
+_Q_FLU2FRD: Quat = (0.0, 1.0, 0.0, 0.0)
+
+
+# --- angles -----------------------------------------------------------------------------
+
+
+# --- vectors ----------------------------------------------------------------------------
+
+
+def enu_to_ned(v: Vec3) -> Vec3:
+    """World vector ENU (east, north, up) -> NED (north, east, down)."""
+    return (v[1], v[0], -v[2])
+
+
+def ned_to_enu(v: Vec3) -> Vec3:
+    """World vector NED (north, east, down) -> ENU (east, north, up)."""
+    return (v[1], v[0], -v[2])
+
+
+def flu_to_frd(v: Vec3) -> Vec3:
+    """Body vector FLU (forward, left, up) -> FRD (forward, right, down)."""
+    return (v[0], -v[1], -v[2])
+
+
+def frd_to_flu(v: Vec3) -> Vec3:
+    """Body vector FRD (forward, right, down) -> FLU (forward, left, up)."""
+    return (v[0], -v[1], -v[2])
+
+
+# --- Euler angles -----------------------------------------------------------------------
+
+
+def euler_enu_to_ned(euler: Vec3) -> Vec3:
+    """ZYX Euler [roll, pitch, yaw] of FLU in ENU -> of FRD in NED."""
+    return (euler[0], -euler[1], wrap_pi(_HALF_PI - euler[2]))
+
+
+def euler_ned_to_enu(euler: Vec3) -> Vec3:
+    """ZYX Euler [roll, pitch, yaw] of FRD in NED -> of FLU in ENU."""
+    return (euler[0], -euler[1], wrap_pi(_HALF_PI - euler[2]))
+
+
+# --- quaternions ------------------------------------------------------------------------
+
+
+def quaternion_multiply(a: Quat, b: Quat) -> Quat:
+    """Hamilton product a ⊗ b of (w, x, y, z) quaternions: R(a ⊗ b) = R(a) R(b)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def _conj(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def euler_to_quaternion(euler: Vec3) -> Quat:
+    """ZYX Euler [roll, pitch, yaw] -> unit quaternion (w, x, y, z), R = Rz Ry Rx."""
+    hr, hp, hy = 0.5 * euler[0], 0.5 * euler[1], 0.5 * euler[2]
+    cr, sr = math.cos(hr), math.sin(hr)
+    cp, sp = math.cos(hp), math.sin(hp)
+    cy, sy = math.cos(hy), math.sin(hy)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def quaternion_to_euler(q: Quat) -> Vec3:
+    """Quaternion (w, x, y, z), any non-zero norm -> ZYX Euler [roll, pitch, yaw]."""
+    w, x, y, z = q
+    n = w * w + x * x + y * y + z * z
+    roll = math.atan2(2.0 * (w * x + y * z), w * w - x * x - y * y + z * z)
+    sp = 2.0 * (w * y - z * x) / n
+    pitch = math.asin(max(-1.0, min(1.0, sp)))
+    yaw = math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
+    return (roll, pitch, yaw)
+
+
+def quaternion_enu_to_ned(q: Quat) -> Quat:
+    """Attitude q_enu_flu -> q_ned_frd = q_enu2ned ⊗ q ⊗ q_flu2frd (sign not normalized)."""
+    return quaternion_multiply(quaternion_multiply(_Q_ENU2NED, q), _Q_FLU2FRD)
+
+
+def quaternion_ned_to_enu(q: Quat) -> Quat:
+    """Attitude q_ned_frd -> q_enu_flu, the inverse of quaternion_enu_to_ned."""
+    return quaternion_multiply(quaternion_multiply(_conj(_Q_ENU2NED), q), _conj(_Q_FLU2FRD))
+
+
+# --- geodesy ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Home:
+    """Geodetic origin of the local ENU frame (WGS84, degrees and metres), SPEC §4."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+
+DEFAULT_HOME = Home()
+
+
+def enu_to_geodetic(enu: Vec3, home: Home = DEFAULT_HOME) -> Vec3:
+    """Local ENU position (m) around `home` -> (lat_deg, lon_deg, alt_m), WGS84."""
+    lat, lon, alt = pymap3d.enu2geodetic(
+        enu[0], enu[1], enu[2], home.lat_deg, home.lon_deg, home.alt_m
+    )
+    return (float(lat), float(lon), float(alt))
+
+
+def geodetic_to_enu(
+    lat_deg: float, lon_deg: float, alt_m: float, home: Home = DEFAULT_HOME
+) -> Vec3:
+    """Geodetic (lat_deg, lon_deg, alt_m), WGS84 -> local ENU position (m) around `home`."""
+    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, home.lat_deg, home.lon_deg, home.alt_m)
+    return (float(e), float(n), float(u))
+
+
+# --- MAVLink integer fields -------------------------------------------------------------
+
+
+def int_range(bits: int, signed: bool = True) -> tuple[int, int]:
+    """Inclusive (min, max) of a `bits`-wide integer field."""
+    if signed:
+        return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1)
+    return (0, (1 << bits) - 1)
+
+
+def _round_half_away(x: float) -> int:
+    a = abs(x)
+    r = math.floor(a)
+    if a - r >= 0.5:  # exact subtraction, no 0.49999999999999994 + 0.5 == 1.0 trap
+        r += 1
+    return r if x >= 0.0 else -r
+
+
+def to_int_field(value: float, scale: float, bits: int, signed: bool = True) -> int:
+    """round(value * scale) saturated to the field range; NaN -> 0, +/-inf -> limit."""
+    x = value * scale
+    if math.isnan(x):
+        return 0
+    lo, hi = int_range(bits, signed)
+    if x >= hi:
+        return hi
+    if x <= lo:
+        return lo
+    return _round_half_away(x)
+
+
+def deg_to_degE7(deg: float) -> int:
+    """Degrees -> degE7 (int32), e.g. lat/lon."""
+    return to_int_field(deg, 1e7, 32)
+
+
+def degE7_to_deg(value: int) -> float:
+    """degE7 -> degrees."""
+    return value / 1e7
+
+
+def m_to_mm(m: float) -> int:
+    """Metres -> millimetres (int32), e.g. alt."""
+    return to_int_field(m, 1000.0, 32)
+
+
+def mm_to_m(value: int) -> float:
+    """Millimetres -> metres."""
+    return value / 1000.0
+
+
+def mps_to_cmps(mps: float) -> int:
+    """m/s -> cm/s (int16), e.g. HIL_STATE vx/vy/vz."""
+    return to_int_field(mps, 100.0, 16)
+
+
+def cmps_to_mps(value: int) -> float:
+    """cm/s -> m/s."""
+    return value / 100.0
+
+
+def accel_to_mG(accel: float) -> int:
+    """m/s^2 -> milli-g (int16) with g0 = 9.80665, e.g. HIL_STATE xacc/yacc/zacc."""
+    return to_int_field(accel, 1000.0 / G0, 16)
+
+
+def mG_to_accel(value: int) -> float:
+    """milli-g -> m/s^2 with g0 = 9.80665."""
+    return value * G0 / 1000.0
+
+
+def rad_to_cdeg(heading: float) -> int:
+    """Heading (rad, from north, clockwise: NED yaw) -> uint16 cdeg in 0..35999.
+
+    NaN or inf gives UINT16_MAX, MAVLink's "unknown" (GLOBAL_POSITION_INT.hdg).
+    """
+    if not math.isfinite(heading):
+        return UINT16_MAX
+    c = _round_half_away(math.degrees(heading) % 360.0 * 100.0)
+    return 0 if c >= 36000 else c
+
+
+def cdeg_to_rad(value: int) -> float:
+    """cdeg -> radians in [-pi, pi); UINT16_MAX ("unknown") gives NaN."""
+    if value == UINT16_MAX:
+        return math.nan
+    return wrap_pi(math.radians(value / 100.0))

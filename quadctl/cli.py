@@ -1,0 +1,217 @@
+"""The `quadctl` command line (SPEC §6)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from quadctl.params import GAIN_PRESETS, ConfigError
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: one line on stderr, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one clear line, not usage + traceback
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return value
+
+
+def add_flight_options(p: argparse.ArgumentParser, vehicle_alias: bool = False) -> None:
+    """Options shared by every command that flies a scenario.
+
+    `--vehicle-file` names the vehicle TOML; `simulate`, which has no zenoh vehicle name,
+    also takes it as `--vehicle` (`vehicle_alias`)."""
+    p.add_argument(
+        "--scenario",
+        type=int,
+        choices=(1, 2, 3),
+        default=1,
+        help="section IV scenario: 1 no disturbance, 2 white noise, 3 wind gusts (default 1)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=30.0,
+        metavar="S",
+        help="simulated seconds (default 30, as in the paper)",
+    )
+    names = ("--vehicle-file", "--vehicle") if vehicle_alias else ("--vehicle-file",)
+    p.add_argument(
+        *names,
+        dest="vehicle_file",
+        metavar="FILE",
+        help="vehicle TOML (default: Table 1 of the paper, shipped)",
+    )
+    p.add_argument(
+        "--gains",
+        default="tuned",
+        metavar="paper|tuned|FILE",
+        help="controller gains: 'paper' = Table 2 for the scenario's case, "
+        "'tuned' = quadctl's set (default), or a TOML file",
+    )
+    p.add_argument(
+        "--substeps",
+        type=positive_int,
+        default=1,
+        help="RK4 substeps per control period (default 1)",
+    )
+    p.add_argument("--out", metavar="DIR", help="write record.npz and plots here")
+    p.add_argument(
+        "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+    )
+
+
+def load_flight_params(args):
+    from quadctl.params import load_gains, load_vehicle
+
+    vehicle = load_vehicle(args.vehicle_file)
+    gains = load_gains(args.gains, case=args.scenario)
+    return vehicle, gains
+
+
+def progress_printer(label: str):
+    """A progress callback: a rewritten line on a terminal, a line per 5 s otherwise."""
+    tty = sys.stderr.isatty()
+
+    def report(t: float, duration: float) -> None:
+        pct = 100.0 * t / duration
+        if tty:
+            end = "\n" if t >= duration - 1e-9 else ""
+            print(
+                f"\r{label}: t = {t:6.1f} / {duration:.1f} s ({pct:3.0f} %)",
+                end=end,
+                file=sys.stderr,
+                flush=True,
+            )
+        elif round(t) % 5 == 0 or t >= duration - 1e-9:
+            print(
+                f"{label}: t = {t:.1f} / {duration:.1f} s ({pct:.0f} %)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return report
+
+
+def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
+    from quadctl.metrics import format_metrics
+
+    if as_json:
+        print(json.dumps(metrics))
+    else:
+        print(format_metrics(metrics, header))
+
+
+def cmd_simulate(args) -> int:
+    from quadctl.report import draw_report
+    from quadctl.simulate import RunSettings, fly_offline
+
+    vehicle, gains = load_flight_params(args)
+    settings = RunSettings(args.scenario, args.seed, args.duration, args.substeps)
+    result = fly_offline(vehicle, gains, settings, progress_printer("simulate"))
+    if args.out:
+        result.recorder.save(
+            args.out,
+            scenario=args.scenario,
+            seed=args.seed,
+            gains=args.gains,
+            dt=1.0 / gains.control_rate,
+            source="simulate",
+        )
+        plots = draw_report(args.out)
+        print(f"record and {len(plots)} plots written to {args.out}", file=sys.stderr)
+    header = (
+        f"scenario {args.scenario}, seed {args.seed}, gains {args.gains}, "
+        f"{args.duration:g} s offline at {gains.control_rate:g} Hz"
+    )
+    emit_metrics(result.metrics, args.json, header)
+    return 0
+
+
+def cmd_report(args) -> int:
+    from quadctl.record import RECORD_FILE
+    from quadctl.report import draw_report
+
+    directory = Path(args.dir)
+    if not (directory / RECORD_FILE).is_file():
+        raise UsageError(f"{directory}: no {RECORD_FILE} here (write one with --out)")
+    for path in draw_report(directory):
+        print(path)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="quadctl",
+        description="MAVLink SITL quadrotor flight controller: the backstepping / integral "
+        "sliding mode controller of Almakhles (IEEE Access 2019).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser(
+        "simulate",
+        help="fly a scenario offline, in one process",
+        description="Fly the paper's helix in one process (no network) and "
+        "print the metrics of SPEC §3.",
+    )
+    add_flight_options(p, vehicle_alias=True)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "report",
+        help="draw the plots of a recorded run",
+        description="Draw PNG plots like the paper's figures 3-5 from DIR/record.npz.",
+    )
+    p.add_argument("dir", metavar="DIR", help="directory holding record.npz")
+    p.set_defaults(func=cmd_report)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "gains", None) not in (None, *GAIN_PRESETS) and not Path(args.gains).exists():
+        parser.exit(
+            EXIT_USAGE,
+            f"quadctl: error: --gains: {args.gains}: not 'paper', 'tuned' or an existing file\n",
+        )
+    try:
+        return args.func(args)
+    except (ConfigError, UsageError) as exc:
+        print(f"quadctl: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("quadctl: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""The metrics of SPEC §3, computed from a flight record."""
+
+from __future__ import annotations
+
+import numpy as np
+
+STEADY_STATE_FROM_S = 10.0
+SETTLE_FRACTION = 0.1
+
+METRIC_KEYS = (
+    "settle_time_s",
+    "overshoot_z",
+    "rms_error_m",
+    "peak_error_m",
+    "peak_motor_speed",
+    "motor_saturation_s",
+)
+
+
+def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
+    """Settle time, z overshoot, RMS/peak error per axis after 10 s, motor use.
+
+    - settle_time_s: first time after which ‖p^d − p‖ stays below 10 % of its initial
+      value (√2 m on the paper's path); None if it never settles.
+    - overshoot_z: largest excursion of z past z^d after z first reaches z^d and
+      before t = 10 s, as a fraction of the initial z error (0.05 = 5 %); 0 if it never crosses.
+    - rms_error_m, peak_error_m: per axis [x, y, z] over t ≥ 10 s (None if shorter).
+    - peak_motor_speed: rad/s; motor_saturation_s: time with any motor at a limit.
+    """
+    t = rec["t"]
+    err = rec["position_d"] - rec["position"]
+    norm = np.linalg.norm(err, axis=1)
+    threshold = SETTLE_FRACTION * norm[0]
+    outside = np.nonzero(norm >= threshold)[0]
+    if len(outside) == 0:
+        settle = 0.0
+    elif outside[-1] == len(t) - 1:
+        settle = None
+    else:
+        settle = float(t[outside[-1] + 1])
+
+    steady = t >= STEADY_STATE_FROM_S - 1e-9
+    ez = err[:, 2]
+    overshoot = 0.0
+    if ez[0] != 0.0:
+        signed = ez / ez[0]  # 1 at start, ≤ 0 once z has passed z^d
+        crossed = np.nonzero(signed <= 0.0)[0]
+        if len(crossed):
+            window = signed[crossed[0] : max(crossed[0] + 1, int(np.sum(~steady)))]
+            overshoot = float(max(0.0, -window.min()))
+
+    if steady.any():
+        e = err[steady]
+        rms = np.sqrt(np.mean(e * e, axis=0)).tolist()
+        peak = np.abs(e).max(axis=0).tolist()
+    else:
+        rms = peak = None
+    return {
+        "settle_time_s": settle,
+        "overshoot_z": overshoot,
+        "rms_error_m": rms,
+        "peak_error_m": peak,
+        "peak_motor_speed": float(rec["omega"].max()),
+        "motor_saturation_s": float(rec["saturated"].sum() * dt),
+    }
+
+
+def _fmt(value, unit: str = "", digits: int = 3) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, list):
+        return "[" + ", ".join(f"{v:.{digits}f}" for v in value) + "]" + unit
+    return f"{value:.{digits}f}{unit}"
+
+
+def format_metrics(m: dict, header: str) -> str:
+    """The metrics table printed at the end of every run."""
+    settle = m.get("settle_time_s")
+    rows = [
+        (
+            "settle time (‖p^e‖ < 10 % of initial)",
+            "never" if settle is None else _fmt(settle, " s"),
+        ),
+        ("overshoot in z", _fmt(100.0 * m["overshoot_z"], " %", 1)),
+        ("RMS error after 10 s [x, y, z]", _fmt(m.get("rms_error_m"), " m", 4)),
+        ("peak error after 10 s [x, y, z]", _fmt(m.get("peak_error_m"), " m", 4)),
+        ("peak motor speed", _fmt(m["peak_motor_speed"], " rad/s", 0)),
+        ("time at a motor limit", _fmt(m["motor_saturation_s"], " s")),
+    ]
+    if m.get("wall_time_s") is not None:
+        rows.append(("wall time", _fmt(m["wall_time_s"], " s", 2)))
+    if m.get("realtime_factor") is not None:
+        rows.append(("real-time factor", _fmt(m["realtime_factor"], "x", 1)))
+    width = max(len(name) for name, _ in rows)
+    lines = [header, "-" * max(len(header), width + 20)]
+    lines += [f"{name:<{width}}  {value}" for name, value in rows]
+    return "\n".join(lines)

@@ -1,0 +1,47 @@
+"""The two value types that flow around the control loop.
+
+Everything here is in the world frame of SPEC §1: ENU (x east, y north, z up), body FLU,
+ZYX Euler angles [roll, pitch, yaw], SI units. Vectors are plain 3-tuples of floats: the
+per-step code does scalar math, where tuples beat small numpy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+Vec3 = tuple[float, float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(angle: float) -> float:
+    """An angle in radians wrapped into [−π, π); values already inside come back unchanged."""
+    if -math.pi <= angle < math.pi:
+        return angle
+    a = math.fmod(angle + math.pi, _TWO_PI)
+    if a < 0.0:
+        a += _TWO_PI
+    a -= math.pi
+    if a >= math.pi:  # fmod/add rounding can land exactly on π
+        a -= _TWO_PI
+    return a
+
+
+class VehicleState(NamedTuple):
+    """Measured state X = [η, ξ, p, v] of eqs. (1) at simulation time `t`."""
+
+    t: float
+    position: Vec3  # p, m
+    velocity: Vec3  # v = ṗ, m/s
+    attitude: Vec3  # η = [φ, θ, ψ], rad
+    rates: Vec3  # ξ = [p, q, r] body rates, rad/s
+
+
+class Reference(NamedTuple):
+    """Desired flat outputs at one instant: p^d, ṗ^d, p̈^d and ψ^d (Assumption 3)."""
+
+    position: Vec3
+    velocity: Vec3 = ZERO3
+    acceleration: Vec3 = ZERO3
+    yaw: float = 0.0
