@@ -1,0 +1,68 @@
+"""The command line, run as a user runs it: a real subprocess."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from quadctl.metrics import METRIC_KEYS
+
+
+def quadctl(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "quadctl.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_simulate_json_and_report(tmp_path):
+    out = tmp_path / "run"
+    r = quadctl("simulate", "--scenario", "1", "--duration", "12", "--json", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    m = json.loads(r.stdout)
+    assert set(METRIC_KEYS) | {"wall_time_s", "realtime_factor"} <= set(m)
+    assert m["settle_time_s"] < 1.0 and len(m["peak_error_m"]) == 3
+    assert "simulate: t =" in r.stderr  # progress
+    assert (out / "record.npz").is_file()
+    r = quadctl("report", str(out))
+    assert r.returncode == 0, r.stderr
+    for name in ("path3d.png", "position.png", "attitude.png", "inputs.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_simulate_prints_the_metrics_table():
+    r = quadctl("simulate", "--duration", "11", "--scenario", "2", "--seed", "4")
+    assert r.returncode == 0, r.stderr
+    assert "settle time" in r.stdout and "peak error after 10 s" in r.stdout
+    assert "scenario 2, seed 4" in r.stdout
+
+
+def _one_clear_line(r):
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (("simulate", "--scenario", "4"), "--scenario"),
+    (("simulate", "--duration", "-1"), "--duration"),
+    (("simulate", "--duration", "nan"), "--duration"),
+    (("simulate", "--gains", "/no/such/file.toml"), "--gains"),
+    (("report", "/no/such/dir"), "record.npz"),
+    (("fly",), "invalid choice"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    assert needle in _one_clear_line(quadctl(*args))
+
+
+def test_malformed_vehicle_toml_is_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("mass = [\n")
+    line = _one_clear_line(quadctl("simulate", "--vehicle", str(bad)))
+    assert "bad.toml" in line and "TOML" in line
+    neg = tmp_path / "neg.toml"
+    neg.write_text("mass = -0.47\n")
+    assert "mass" in _one_clear_line(quadctl("simulate", "--vehicle", str(neg)))
