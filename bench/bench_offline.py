@@ -52,13 +52,20 @@ def main() -> None:
         for _ in range(args.repeat)
     ]
     ctrl_us, plant_us = per_step_times(max(1, args.repeat // 2))
-    print(f"python {platform.python_version()} on {platform.machine()}, "
-          f"control rate {gains.control_rate:g} Hz, 1 RK4 substep")
-    print(f"offline scenario I (30 s, with recording): real-time factor "
-          f"median {np.median(factors):.1f}x (min {min(factors):.1f}x, {args.repeat} runs)")
+    print(
+        f"python {platform.python_version()} on {platform.machine()}, "
+        f"control rate {gains.control_rate:g} Hz, 1 RK4 substep"
+    )
+    print(
+        f"offline scenario I (30 s, with recording): real-time factor "
+        f"median {np.median(factors):.1f}x (min {min(factors):.1f}x, {args.repeat} runs)"
+    )
     for name, us in (("controller step", ctrl_us), ("plant step", plant_us)):
-        print(f"{name:>15}: p50 {np.percentile(us, 50):5.1f} us   p99 {np.percentile(us, 99):5.1f} us"
-              f"   mean {us.mean():5.1f} us   ({len(us)} steps)")
+        p50, p99 = np.percentile(us, [50, 99])
+        print(
+            f"{name:>15}: p50 {p50:5.1f} us   p99 {p99:5.1f} us   mean {us.mean():5.1f} us"
+            f"   ({len(us)} steps)"
+        )
 
 
 if __name__ == "__main__":

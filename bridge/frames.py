@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import pymap3d
 
 from quadctl.state import Vec3, wrap_pi
@@ -162,6 +163,74 @@ def geodetic_to_enu(
     """Geodetic (lat_deg, lon_deg, alt_m), WGS84 -> local ENU position (m) around `home`."""
     e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, home.lat_deg, home.lon_deg, home.alt_m)
     return (float(e), float(n), float(u))
+
+
+def _quadratic(c: tuple[float, ...], x: float, y: float, z: float) -> float:
+    """c · [1, x, y, z, x², y², z², xy, xz, yz], in Horner-like form."""
+    return (
+        c[0]
+        + x * (c[1] + c[4] * x + c[7] * y + c[8] * z)
+        + y * (c[2] + c[5] * y + c[9] * z)
+        + z * (c[3] + c[6] * z)
+    )
+
+
+def _quadratic_terms(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    return np.stack([np.ones_like(x), x, y, z, x * x, y * y, z * z, x * y, x * z, y * z], 1)
+
+
+class LocalTangentPlane:
+    """Fast local ENU <-> geodetic around one home point, for the 500 Hz message path.
+
+    pymap3d costs ~85 µs a call; this is one quadratic polynomial per output (~1 µs),
+    fitted once by least squares to pymap3d on a 9×9×9 grid spanning ±`radius` in e, n
+    and u. Inside that cube the neglected third-order terms are ~d³/R_earth² (< 1 µm at
+    200 m; the tests require < 1 mm against pymap3d); outside it, both directions fall
+    back to pymap3d.
+    """
+
+    def __init__(self, home: Home = DEFAULT_HOME, radius: float = 250.0):
+        if not radius > 0.0:
+            raise ValueError("radius must be > 0")
+        self.home, self.radius = home, float(radius)
+        grid = np.linspace(-radius, radius, 9)
+        e, n, u = (a.ravel() for a in np.meshgrid(grid, grid, grid, indexing="ij"))
+        lat, lon, alt = pymap3d.enu2geodetic(e, n, u, home.lat_deg, home.lon_deg, home.alt_m)
+        d_geo = (lat - home.lat_deg, lon - home.lon_deg, alt - home.alt_m)
+        # Inputs scaled to [-1, 1] keep both least-squares problems well conditioned.
+        self._geo_span = tuple(float(np.abs(d).max()) for d in d_geo)
+        forward = _quadratic_terms(e / radius, n / radius, u / radius)
+        inverse = _quadratic_terms(*(d / s for d, s in zip(d_geo, self._geo_span, strict=True)))
+        to_geo = np.linalg.lstsq(forward, np.stack(d_geo, 1), rcond=None)[0]
+        to_enu = np.linalg.lstsq(inverse, np.stack([e, n, u], 1), rcond=None)[0]
+        self._to_geo = tuple(tuple(float(c) for c in col) for col in to_geo.T)
+        self._to_enu = tuple(tuple(float(c) for c in col) for col in to_enu.T)
+
+    def to_geodetic(self, e: float, n: float, u: float) -> Vec3:
+        """Local ENU (m) -> (lat_deg, lon_deg, alt_m)."""
+        r = self.radius
+        if abs(e) > r or abs(n) > r or abs(u) > r:
+            return enu_to_geodetic((e, n, u), self.home)
+        x, y, z = e / r, n / r, u / r
+        c_lat, c_lon, c_alt = self._to_geo
+        h = self.home
+        return (
+            h.lat_deg + _quadratic(c_lat, x, y, z),
+            h.lon_deg + _quadratic(c_lon, x, y, z),
+            h.alt_m + _quadratic(c_alt, x, y, z),
+        )
+
+    def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> Vec3:
+        """(lat_deg, lon_deg, alt_m) -> local ENU (m)."""
+        h = self.home
+        s_lat, s_lon, s_alt = self._geo_span
+        x = (lat_deg - h.lat_deg) / s_lat
+        y = (lon_deg - h.lon_deg) / s_lon
+        z = (alt_m - h.alt_m) / s_alt
+        if abs(x) > 1.0 or abs(y) > 1.0 or abs(z) > 1.0:
+            return geodetic_to_enu(lat_deg, lon_deg, alt_m, h)
+        c_e, c_n, c_u = self._to_enu
+        return (_quadratic(c_e, x, y, z), _quadratic(c_n, x, y, z), _quadratic(c_u, x, y, z))
 
 
 # --- MAVLink integer fields -------------------------------------------------------------

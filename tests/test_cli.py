@@ -12,8 +12,12 @@ from quadctl.metrics import METRIC_KEYS
 
 
 def quadctl(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "quadctl.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "quadctl.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_simulate_json_and_report(tmp_path):
@@ -46,14 +50,17 @@ def _one_clear_line(r):
     return lines[0]
 
 
-@pytest.mark.parametrize("args,needle", [
-    (("simulate", "--scenario", "4"), "--scenario"),
-    (("simulate", "--duration", "-1"), "--duration"),
-    (("simulate", "--duration", "nan"), "--duration"),
-    (("simulate", "--gains", "/no/such/file.toml"), "--gains"),
-    (("report", "/no/such/dir"), "record.npz"),
-    (("fly",), "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (("simulate", "--scenario", "4"), "--scenario"),
+        (("simulate", "--duration", "-1"), "--duration"),
+        (("simulate", "--duration", "nan"), "--duration"),
+        (("simulate", "--gains", "/no/such/file.toml"), "--gains"),
+        (("report", "/no/such/dir"), "record.npz"),
+        (("fly",), "invalid choice"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     assert needle in _one_clear_line(quadctl(*args))
 

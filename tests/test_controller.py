@@ -74,17 +74,22 @@ def test_bsmc_closed_loop_follows_its_lyapunov_derivative(vehicle):
     v, predicted = np.array(v), np.array(predicted)
     measured = np.gradient(v, dt)
     early = slice(2, 2000)  # while V is large enough for a clean comparison
-    np.testing.assert_allclose(measured[early], predicted[early], rtol=0.02,
-                               atol=1e-3 * abs(predicted[2]))
+    np.testing.assert_allclose(
+        measured[early], predicted[early], rtol=0.02, atol=1e-3 * abs(predicted[2])
+    )
     assert np.all(np.diff(v) <= 0.0)
     assert v[-1] < 0.02 * v[0]  # slowest closed-loop pole of Γ = 5, c = 1 is −1.27
 
 
 def _rt(eta):
     phi, theta = eta[0], eta[1]
-    return np.array([[1, 0, -math.sin(theta)],
-                     [0, math.cos(phi), math.cos(theta) * math.sin(phi)],
-                     [0, -math.sin(phi), math.cos(theta) * math.cos(phi)]])
+    return np.array(
+        [
+            [1, 0, -math.sin(theta)],
+            [0, math.cos(phi), math.cos(theta) * math.sin(phi)],
+            [0, -math.sin(phi), math.cos(theta) * math.cos(phi)],
+        ]
+    )
 
 
 def test_hover_equilibrium_commands_omega_h(vehicle, tuned):
@@ -131,8 +136,9 @@ def test_scenario_3_gusts_stay_within_a_tenth_of_a_metre(tuned_runs):
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_scenario_3_holds_for_other_seeds(vehicle, seed):
-    m = fly_offline(vehicle, load_gains("tuned", 3),
-                    RunSettings(scenario=3, seed=seed, duration=15.0)).metrics
+    m = fly_offline(
+        vehicle, load_gains("tuned", 3), RunSettings(scenario=3, seed=seed, duration=15.0)
+    ).metrics
     assert max(m["peak_error_m"]) <= 0.1
 
 

@@ -35,17 +35,20 @@ def _write(tmp_path, text, name="v.toml"):
     return path
 
 
-@pytest.mark.parametrize("text,key", [
-    ("mass = -1.0\n", "mass"),
-    ("inertia = [4.9e-3, 0.0, 8.8e-3]\n", "inertia"),
-    ("colour = 'red'\n", "colour"),
-    ("mass = 'heavy'\n", "mass"),
-    ("inertia = [1.0, 2.0]\n", "inertia"),
-    ("rotor_spin = [1, -1, 2, -1]\n", "rotor_spin"),
-    ("[motors]\nomega_max = 0.0\n", "motors.omega_max"),
-    ("[motors]\nomega_min = 900.0\nomega_max = 800.0\n", "motors.omega_min"),
-    ("[motors]\nrpm = 3\n", "motors.rpm"),
-])
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ("mass = -1.0\n", "mass"),
+        ("inertia = [4.9e-3, 0.0, 8.8e-3]\n", "inertia"),
+        ("colour = 'red'\n", "colour"),
+        ("mass = 'heavy'\n", "mass"),
+        ("inertia = [1.0, 2.0]\n", "inertia"),
+        ("rotor_spin = [1, -1, 2, -1]\n", "rotor_spin"),
+        ("[motors]\nomega_max = 0.0\n", "motors.omega_max"),
+        ("[motors]\nomega_min = 900.0\nomega_max = 800.0\n", "motors.omega_min"),
+        ("[motors]\nrpm = 3\n", "motors.rpm"),
+    ],
+)
 def test_bad_vehicle_values_name_the_key(tmp_path, text, key):
     with pytest.raises(ConfigError, match=rf"v\.toml: {key}:"):
         load_vehicle(_write(tmp_path, text))

@@ -19,22 +19,32 @@ DT = 0.002
 
 def rotation(phi, theta, psi):
     """R(η) of section II, written out as in the paper."""
-    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
-                              math.cos(psi), math.sin(psi))
-    return np.array([
-        [cp * ct, cp * st * sf - cf * sp, cf * cp * st + sf * sp],
-        [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
-        [-st, ct * sf, cf * ct],
-    ])
+    cf, sf, ct, st, cp, sp = (
+        math.cos(phi),
+        math.sin(phi),
+        math.cos(theta),
+        math.sin(theta),
+        math.cos(psi),
+        math.sin(psi),
+    )
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - cf * sp, cf * cp * st + sf * sp],
+            [ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp],
+            [-st, ct * sf, cf * ct],
+        ]
+    )
 
 
 def euler_rate_matrix(phi, theta):
     """R_T(η) of (2)."""
-    return np.array([
-        [1.0, 0.0, -math.sin(theta)],
-        [0.0, math.cos(phi), math.cos(theta) * math.sin(phi)],
-        [0.0, -math.sin(phi), math.cos(theta) * math.cos(phi)],
-    ])
+    return np.array(
+        [
+            [1.0, 0.0, -math.sin(theta)],
+            [0.0, math.cos(phi), math.cos(theta) * math.sin(phi)],
+            [0.0, -math.sin(phi), math.cos(theta) * math.cos(phi)],
+        ]
+    )
 
 
 def skew(v):
@@ -43,8 +53,13 @@ def skew(v):
 
 def reference_model(vehicle):
     """Eqs. (1)-(5) in matrix form, independent of the plant's scalar code."""
-    m, g, l, b, k = (vehicle.mass, vehicle.gravity, vehicle.arm_length,
-                     vehicle.thrust_coefficient, vehicle.drag_coefficient)
+    m, g, arm, b, k = (
+        vehicle.mass,
+        vehicle.gravity,
+        vehicle.arm_length,
+        vehicle.thrust_coefficient,
+        vehicle.drag_coefficient,
+    )
     J = np.diag(vehicle.inertia)
     d_p = np.diag(vehicle.translational_drag)
     d_eta = np.diag(vehicle.rotational_drag)
@@ -54,11 +69,17 @@ def reference_model(vehicle):
         eta, xi, v = x[0:3], x[3:6], x[9:12]
         w2 = omega**2
         u_th = b * w2.sum()
-        tau = np.array([l * b * (w2[3] - w2[1]), l * b * (w2[2] - w2[0]),
-                        k * (w2[1] + w2[3] - w2[0] - w2[2])])  # (5)
+        tau = np.array(
+            [
+                arm * b * (w2[3] - w2[1]),
+                arm * b * (w2[2] - w2[0]),
+                k * (w2[1] + w2[3] - w2[0] - w2[2]),
+            ]
+        )  # (5)
         rt_inv = np.linalg.inv(euler_rate_matrix(eta[0], eta[1]))
-        f_g = skew(xi) @ (vehicle.rotor_inertia * (omega[0] - omega[1] + omega[2] - omega[3])
-                          * z3)  # (4a)
+        f_g = skew(xi) @ (
+            vehicle.rotor_inertia * (omega[0] - omega[1] + omega[2] - omega[3]) * z3
+        )  # (4a)
         f_a = d_eta @ rt_inv @ xi  # (4b)
         f1 = -np.linalg.solve(J, f_g + f_a + skew(xi) @ J @ xi)  # (3a)
         eta_dot = rt_inv @ xi  # (1a)
@@ -143,21 +164,30 @@ def test_rk4_plant_agrees_with_solve_ivp(vehicle, time_constant):
     for cmd in commands:
         for _ in range(segment_steps):
             plant.step(tuple(cmd))
-        sol = solve_ivp(rhs_with_motors, (0.0, segment_steps * DT), y, args=(cmd,),
-                        method="DOP853", rtol=1e-11, atol=1e-12)
+        sol = solve_ivp(
+            rhs_with_motors,
+            (0.0, segment_steps * DT),
+            y,
+            args=(cmd,),
+            method="DOP853",
+            rtol=1e-11,
+            atol=1e-12,
+        )
         y = sol.y[:, -1]
     assert abs(y[8] - 1.0) > 0.05  # the sequence really moved the vehicle
     np.testing.assert_allclose(plant.x, y[:12], rtol=0, atol=2e-7)
 
 
 def test_allocation_matrix_is_eq5_for_the_plus_layout(vehicle):
-    b, k, l = vehicle.thrust_coefficient, vehicle.drag_coefficient, vehicle.arm_length
-    expected = np.array([
-        [b, b, b, b],
-        [0, -l * b, 0, l * b],
-        [-l * b, 0, l * b, 0],
-        [-k, k, -k, k],
-    ])
+    b, k, arm = vehicle.thrust_coefficient, vehicle.drag_coefficient, vehicle.arm_length
+    expected = np.array(
+        [
+            [b, b, b, b],
+            [0, -arm * b, 0, arm * b],
+            [-arm * b, 0, arm * b, 0],
+            [-k, k, -k, k],
+        ]
+    )
     np.testing.assert_allclose(allocation_matrix(vehicle), expected, rtol=1e-12, atol=1e-20)
 
 
@@ -204,8 +234,9 @@ def test_disturbances_are_bounded_and_seeded(scenario, bound_i, bound_o):
     assert np.abs(samples[:, 3:]).max() <= bound_o
     assert np.abs(samples[:, 3:]).max() > 0.7 * bound_o  # scaled to the bound, not far below
     again = for_scenario(scenario, DT, seed=7)
-    np.testing.assert_array_equal(samples[:100], [np.concatenate(again.sample())
-                                                  for _ in range(100)])
+    np.testing.assert_array_equal(
+        samples[:100], [np.concatenate(again.sample()) for _ in range(100)]
+    )
     other = for_scenario(scenario, DT, seed=8)
     assert not np.allclose(samples[:100], [np.concatenate(other.sample()) for _ in range(100)])
 
