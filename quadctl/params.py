@@ -42,6 +42,14 @@ class MotorParams:
 
 
 @dataclass(frozen=True)
+class LimitParams:
+    """Kinematic limits used to time waypoint and setpoint trajectories."""
+
+    max_speed: float = field(default=5.0, metadata=_check(_positive, "must be > 0"))
+    max_accel: float = field(default=4.0, metadata=_check(_positive, "must be > 0"))
+
+
+@dataclass(frozen=True)
 class VehicleParams:
     """Quadrotor model of eqs. (1)–(5); defaults are Table 1."""
 
@@ -65,6 +73,7 @@ class VehicleParams:
         default=(1, -1, 1, -1), metadata=_check(lambda s: s in (-1, 1), "must be +1 or -1")
     )
     motors: MotorParams = MotorParams()
+    limits: LimitParams = LimitParams()
 
     @property
     def hover_omega(self) -> float:
@@ -136,10 +145,10 @@ def _build(cls, table: dict, where: str, prefix: str = ""):
         if key not in known:
             raise ConfigError(f"{where}: {name}: unknown key (known: {', '.join(known)})")
         f = known[key]
-        if f.type == "MotorParams":
+        if f.type in _TABLES:
             if not isinstance(value, dict):
                 raise ConfigError(f"{where}: {name}: expected a table")
-            values[key] = _build(MotorParams, value, where, prefix=f"{name}.")
+            values[key] = _build(_TABLES[f.type], value, where, prefix=f"{name}.")
             continue
         coerced = _coerce(value, f.type, name, where)
         rule = f.metadata.get("rule")
@@ -152,6 +161,9 @@ def _build(cls, table: dict, where: str, prefix: str = ""):
     if cls is MotorParams and obj.omega_min >= obj.omega_max:
         raise ConfigError(f"{where}: {prefix}omega_min: must be below omega_max")
     return obj
+
+
+_TABLES = {"MotorParams": MotorParams, "LimitParams": LimitParams}
 
 
 def _read_toml(path: Path | str) -> tuple[dict, str]:

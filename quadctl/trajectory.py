@@ -249,9 +249,9 @@ def setpoint_trajectory(
     """A direct setpoint, reached by one smooth C2 transition from `start`, then held.
 
     Without feed-forward it is a one-waypoint `waypoint_trajectory` ending at rest. With
-    `velocity`/`acceleration` feed-forward the transition ends at (position, velocity,
-    acceleration) and the trajectory then holds exactly that Reference: position fixed, the
-    feed-forward terms passed to the controller unchanged (no integration of the position).
+    `velocity`/`acceleration` feed-forward the reference passes through the state
+    (position, velocity, acceleration) — "be here, moving like this" — and then brakes
+    smoothly to rest at `stopping_point(position, velocity, max_accel)`, where it holds.
     """
     max_speed = _positive(max_speed, "max_speed")
     max_accel = _positive(max_accel, "max_accel")
@@ -265,10 +265,79 @@ def setpoint_trajectory(
     a = ZERO3 if acceleration is None else _vec3(acceleration, "acceleration")
     vlim = max(max_speed, math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2))
     alim = max(max_accel, math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2))
+    stop = stopping_point(p, v, max_accel)
+    final = Reference(stop, ZERO3, ZERO3, wrap_pi(_unwrap_chain(start, [y])[-1]))
+    return _plan(
+        start,
+        t_start,
+        [p, stop],
+        [y, y],
+        [np.array(v), np.zeros(3)],
+        [np.array(a), np.zeros(3)],
+        vlim,
+        alim,
+        1.0,
+        final,
+        "setpoint",
+    )
+
+
+def transition(
+    start: Reference,
+    t_start: float,
+    target: Reference,
+    max_speed: float = 2.0,
+    max_accel: float = 4.0,
+    name: str = "transition",
+) -> MinimumJerkWaypoints:
+    """One C2 quintic from `start` to the full state `target` (e.g. the first point of a
+    moving path), timed like a waypoint segment; it holds `target` afterwards."""
+    p = _vec3(target.position, "position")
+    v = _vec3(target.velocity, "velocity")
+    a = _vec3(target.acceleration, "acceleration")
+    y = _finite(target.yaw, "yaw")
     final = Reference(p, v, a, wrap_pi(_unwrap_chain(start, [y])[-1]))
     return _plan(
-        start, t_start, [p], [y], [np.array(v)], [np.array(a)], vlim, alim, 1.0, final, "setpoint"
+        start,
+        t_start,
+        [p],
+        [y],
+        [np.array(v)],
+        [np.array(a)],
+        _positive(max_speed, "max_speed"),
+        _positive(max_accel, "max_accel"),
+        1.0,
+        final,
+        name,
     )
+
+
+def stopping_point(position: Vec3, velocity: Vec3, max_accel: float) -> Vec3:
+    """Where a reference moving at `velocity` comes to rest: |v|/a_max · v ahead (twice the
+    constant-deceleration distance, room for the smooth braking profile)."""
+    speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
+    k = speed / max_accel
+    return (
+        position[0] + k * velocity[0],
+        position[1] + k * velocity[1],
+        position[2] + k * velocity[2],
+    )
+
+
+class Chain(Trajectory):
+    """`first` until `t_switch`, `second` from then on (C2 when they agree at `t_switch`)."""
+
+    __slots__ = ("end_time", "first", "name", "second", "t_switch")
+
+    def __init__(
+        self, first: Trajectory, second: Trajectory, t_switch: float, name: str | None = None
+    ) -> None:
+        self.first, self.second, self.t_switch = first, second, t_switch
+        self.end_time = second.end_time
+        self.name = name or second.name
+
+    def sample(self, t: float) -> Reference:
+        return self.first.sample(t) if t < self.t_switch else self.second.sample(t)
 
 
 # --- planning helpers (construction time only) ---------------------------------------------

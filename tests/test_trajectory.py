@@ -9,11 +9,13 @@ import pytest
 
 from quadctl.state import Reference, wrap_pi
 from quadctl.trajectory import (
+    Chain,
     Helix,
     Hover,
     MinimumJerkWaypoints,
     Trajectory,
     setpoint_trajectory,
+    stopping_point,
     waypoint_trajectory,
 )
 
@@ -278,28 +280,40 @@ def test_plain_setpoint_is_smooth_transition_then_hold():
     assert held == Reference((3.0, -1.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.0)
 
 
-def test_setpoint_with_feed_forward_holds_position_with_ff_terms():
+def test_setpoint_with_feed_forward_passes_the_state_then_brakes_to_rest():
     ff_v, ff_a = (0.3, 0.0, -0.1), (0.0, 0.2, 0.0)
     traj = setpoint_trajectory(REST, 0.0, (2.0, 0.0, 1.0), 0.0, velocity=ff_v, acceleration=ff_a)
-    end = traj.end_time
-    assert end is not None and end > 0.0
+    t_pass = traj.waypoint_times[0]
+    at = traj.sample(t_pass)
+    assert at.position == pytest.approx((2.0, 0.0, 1.0))
+    assert at.velocity == pytest.approx(ff_v) and at.acceleration == pytest.approx(ff_a)
+    stop = stopping_point((2.0, 0.0, 1.0), ff_v, 4.0)
     eps = 1e-7
-    before, after = traj.sample(end - eps), traj.sample(end + eps)
-    for field in ("position", "velocity", "acceleration"):
-        gap = np.abs(np.array(getattr(before, field)) - getattr(after, field)).max()
-        assert gap < 1e-4, field
-    for t in (end, end + 100.0):
+    for t in (t_pass, traj.end_time):
+        before, after = traj.sample(t - eps), traj.sample(t + eps)
+        for field in ("position", "velocity", "acceleration"):
+            gap = np.abs(np.array(getattr(before, field)) - getattr(after, field)).max()
+            assert gap < 1e-4, field
+    for t in (traj.end_time, traj.end_time + 100.0):
         ref = traj.sample(t)
-        assert ref.position == (2.0, 0.0, 1.0)
-        assert ref.velocity == ff_v
-        assert ref.acceleration == ff_a
+        assert ref.position == pytest.approx(stop)
+        assert ref.velocity == (0.0, 0.0, 0.0) and ref.acceleration == (0.0, 0.0, 0.0)
 
 
 def test_setpoint_velocity_only_feed_forward():
     traj = setpoint_trajectory(REST, 0.0, (0.0, 0.0, 1.0), 0.0, velocity=(0.0, 0.0, 0.5))
+    assert traj.sample(traj.waypoint_times[0]).velocity == pytest.approx((0.0, 0.0, 0.5))
     ref = traj.sample(traj.end_time + 1.0)
-    assert ref.velocity == (0.0, 0.0, 0.5)
-    assert ref.acceleration == (0.0, 0.0, 0.0)
+    assert ref.position == pytest.approx((0.0, 0.0, 1.0 + 0.5 * 0.5 / 4.0))
+    assert ref.velocity == (0.0, 0.0, 0.0)
+
+
+def test_chain_switches_at_its_time():
+    first, second = Hover((0.0, 0.0, 1.0)), Hover((0.0, 0.0, 2.0))
+    chain = Chain(first, second, 5.0)
+    assert chain.sample(4.999).position == (0.0, 0.0, 1.0)
+    assert chain.sample(5.0).position == (0.0, 0.0, 2.0)
+    assert chain.name == "hover" and chain.end_time is None
 
 
 def test_setpoint_validation():

@@ -1,0 +1,159 @@
+"""The zenoh side of the controller and of `quadctl send`/`watch` (SPEC §5).
+
+Default session: peer mode, multicast scouting off; the controller listens on
+tcp/127.0.0.1:7447 and clients connect there. A JSON5 file (`--zenoh-config`) replaces the
+default whole, so router mode, TLS, user/password or ACL are configuration, not code.
+Every session is closed on every exit path: zenoh-python hangs the interpreter at exit
+otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import zenoh
+
+from bridge import schemas
+from bridge.schemas import FlightVolume, Keys, SchemaError
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+zenoh.init_log_from_env_or("error")
+
+
+class ZenohConfigError(ValueError):
+    """A zenoh configuration that cannot be used, or a session that cannot open."""
+
+
+def make_config(
+    config_file: str | None, *, listen: str | None = None, connect: str | None = None
+) -> zenoh.Config:
+    """`config_file` as is, or the default peer session listening on / connecting to an
+    endpoint (multicast scouting off)."""
+    if config_file is not None:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ZenohConfigError(f"--zenoh-config: {config_file}: no such file")
+        try:
+            return zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises ZError with the parser's message
+            raise ZenohConfigError(f"--zenoh-config: {config_file}: {exc}") from None
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    if listen is not None:
+        config.insert_json5("listen/endpoints", json.dumps([listen]))
+    if connect is not None:
+        config.insert_json5("connect/endpoints", json.dumps([connect]))
+    return config
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        raise ZenohConfigError(f"cannot open the zenoh session: {exc}") from None
+
+
+OnCommand = Callable[[str, object, Callable[[bool, str | None], None]], None]
+
+
+class ControllerLink:
+    """Controller endpoints: command subscribers and queryables, state and status
+    publishers, and the liveliness token `quadctl/<v>/alive`.
+
+    Payloads are validated on zenoh's threads; a valid command goes to `on_command(kind,
+    command, done)`, whose `done(ok, error)` answers the query (if any) and publishes the
+    status event. A refusal never reaches the controller, so it never changes the flight.
+    """
+
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, volume: FlightVolume, on_command: OnCommand
+    ):
+        self.session, self.keys, self.volume = session, keys, volume
+        self._on_command = on_command
+        self._lock = threading.Lock()
+        self.accepted = 0
+        self.rejected = 0
+        self._entities = []
+        for kind in schemas.COMMAND_KINDS:
+            key = keys.command(kind)
+            self._entities.append(
+                session.declare_subscriber(
+                    key, lambda sample, kind=kind: self._on_put(kind, sample)
+                )
+            )
+            self._entities.append(
+                session.declare_queryable(key, lambda query, kind=kind: self._on_query(kind, query))
+            )
+        self._state = session.declare_publisher(
+            keys.state, congestion_control=zenoh.CongestionControl.DROP
+        )
+        self._status = session.declare_publisher(
+            keys.status, congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._token = session.liveliness().declare_token(keys.alive)
+
+    def publish_state(self, payload: bytes) -> None:
+        self._state.put(payload)
+
+    def publish_status(self, event: str, **fields) -> None:
+        self._status.put(schemas.encode_status(event, **fields))
+
+    def _count(self, ok: bool) -> None:
+        with self._lock:
+            if ok:
+                self.accepted += 1
+            else:
+                self.rejected += 1
+
+    def _decode(self, kind: str, payload) -> object:
+        raw = payload.to_bytes() if payload is not None else b""
+        return schemas.decode(kind, raw, self.volume)
+
+    def _refuse(self, kind: str, error: str) -> None:
+        self._count(False)
+        self.publish_status("rejected", kind=kind, error=error)
+
+    def _on_put(self, kind: str, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        try:
+            cmd = self._decode(kind, sample.payload)
+        except SchemaError as exc:
+            self._refuse(kind, str(exc))
+            return
+        self._on_command(kind, cmd, lambda ok, error: self._settled(kind, ok, error))
+
+    def _on_query(self, kind: str, query: zenoh.Query) -> None:
+        key = query.key_expr
+        try:
+            cmd = self._decode(kind, query.payload)
+        except SchemaError as exc:
+            self._refuse(kind, str(exc))
+            query.reply(key, schemas.ack_error(str(exc)))
+            query.drop()
+            return
+
+        def done(ok: bool, error: str | None) -> None:
+            self._settled(kind, ok, error)
+            query.reply(key, schemas.ack_ok() if ok else schemas.ack_error(error or "refused"))
+            query.drop()
+
+        self._on_command(kind, cmd, done)
+
+    def _settled(self, kind: str, ok: bool, error: str | None) -> None:
+        if ok:
+            self._count(True)
+        else:
+            self._refuse(kind, error or "refused")
+
+    def close(self) -> None:
+        for entity in (self._token, self._state, self._status, *self._entities):
+            with contextlib.suppress(Exception):  # already gone with the session
+                entity.undeclare()
+        self._entities.clear()

@@ -1,0 +1,220 @@
+"""`quadctl send` and `quadctl watch`: a zenoh client of a running controller (SPEC §5).
+
+`send` puts the command as a zenoh query and waits for the controller's acknowledgement:
+exit 0 when it was taken, 1 with the controller's error when refused, 2 when no
+controller answered within the timeout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import time
+from pathlib import Path
+
+from bridge import schemas
+from bridge.zenoh_link import DEFAULT_ENDPOINT, make_config, open_session
+
+EXIT_TAKEN, EXIT_REFUSED, EXIT_NO_ANSWER = 0, 1, 2
+
+
+def add_zenoh_options(p: argparse.ArgumentParser, role: str) -> None:
+    p.add_argument(
+        "--vehicle",
+        default=schemas.DEFAULT_VEHICLE,
+        metavar="NAME",
+        help="vehicle name in the key expressions quadctl/NAME/... (default uav1)",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE.json5",
+        help="zenoh configuration replacing the default peer session (router, TLS, ACL)",
+    )
+    what = "listen on" if role == "controller" else "connect to"
+    p.add_argument(
+        "--zenoh-endpoint",
+        default=DEFAULT_ENDPOINT,
+        metavar="ENDPOINT",
+        help=f"endpoint to {what} when no --zenoh-config is given (default {DEFAULT_ENDPOINT})",
+    )
+
+
+def _client_session(args):
+    if args.zenoh_config:
+        return open_session(make_config(args.zenoh_config))
+    return open_session(make_config(None, connect=args.zenoh_endpoint))
+
+
+def _payload(args) -> tuple[str, bytes]:
+    """The key kind and the JSON payload of a `send` command line."""
+    if args.kind == "setpoint":
+        return "setpoint", schemas.encode_setpoint(tuple(args.position), yaw=args.yaw)
+    if args.kind == "waypoints":
+        if args.file and args.point:
+            raise ValueError("give either FILE.json or --point, not both")
+        if args.file:
+            path = Path(args.file)
+            if not path.is_file():
+                raise ValueError(f"{args.file}: no such file")
+            return "waypoints", path.read_bytes()
+        if not args.point:
+            raise ValueError("waypoints need FILE.json or at least one --point X Y Z")
+        points = [(tuple(p), args.yaw) for p in args.point]
+        return "waypoints", schemas.encode_waypoints(points, args.speed)
+    position = tuple(args.position) if args.position else None
+    if args.name == "helix" and position is not None:
+        raise ValueError("helix takes no --position")
+    return "trajectory", schemas.encode_trajectory(args.name, position=position, yaw=args.yaw)
+
+
+def cmd_send(args) -> int:
+    try:
+        kind, payload = _payload(args)
+    except ValueError as exc:
+        print(f"quadctl send: error: {exc}", file=sys.stderr)
+        return EXIT_NO_ANSWER
+    key = schemas.keys(args.vehicle).command(kind)
+    session = _client_session(args)
+    try:
+        deadline = time.monotonic() + args.timeout
+        while True:  # the first get can race the session's connection; retry until the timeout
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            for reply in session.get(key, payload=payload, timeout=remaining):
+                if reply.ok is None:
+                    continue
+                ok, error = schemas.decode_ack(reply.ok.payload.to_bytes())
+                if ok:
+                    print(f"{kind}: taken by {args.vehicle}")
+                    return EXIT_TAKEN
+                print(f"{kind}: refused by {args.vehicle}: {error}", file=sys.stderr)
+                return EXIT_REFUSED
+            time.sleep(0.1)
+    finally:
+        session.close()
+    print(
+        f"quadctl send: no controller answered on {key} within {args.timeout:g} s", file=sys.stderr
+    )
+    return EXIT_NO_ANSWER
+
+
+def _fmt(vec) -> str:
+    return "[" + ", ".join("   nan" if v is None else f"{v:7.3f}" for v in vec) + "]"
+
+
+def cmd_watch(args) -> int:
+    import queue
+
+    keys = schemas.keys(args.vehicle)
+    session = _client_session(args)
+    inbox: queue.Queue = queue.Queue(maxsize=1000)
+
+    def put(kind):
+        def callback(sample):
+            with contextlib.suppress(queue.Full):  # a slow terminal drops, never blocks zenoh
+                inbox.put_nowait((kind, sample.payload.to_bytes()))
+
+        return callback
+
+    subscribers = [
+        session.declare_subscriber(keys.state, put("state")),
+        session.declare_subscriber(keys.status, put("status")),
+    ]
+    shown = 0
+    deadline = None if args.timeout is None else time.monotonic() + args.timeout
+    try:
+        while args.count is None or shown < args.count:
+            wait = 0.5 if deadline is None else deadline - time.monotonic()
+            if deadline is not None and wait <= 0:
+                break
+            try:
+                kind, raw = inbox.get(timeout=min(0.5, wait))
+            except queue.Empty:
+                continue
+            if kind == "status":
+                print(f"status: {raw.decode('utf-8', 'replace')}", flush=True)
+                continue
+            if args.json:
+                print(raw.decode("utf-8", "replace"), flush=True)
+            else:
+                s = schemas.decode_state(raw)
+                print(
+                    f"t {s['t']:8.2f}  p {_fmt(s['position'])}  e {_fmt(s['error'])}  "
+                    f"rpy {_fmt(s['attitude'])}  {s['mode']}",
+                    flush=True,
+                )
+            shown += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for sub in subscribers:
+            sub.undeclare()
+        session.close()
+    if shown == 0:
+        print(f"quadctl watch: no state on {keys.state}", file=sys.stderr)
+        return EXIT_NO_ANSWER
+    return 0
+
+
+def add_client_parsers(sub) -> None:
+    """Register `send` and `watch` on the main parser's subparsers."""
+    p = sub.add_parser(
+        "send",
+        help="send a setpoint, waypoints or a trajectory over zenoh",
+        description="Send a command to a running controller and wait for its "
+        "acknowledgement: exit 0 taken, 1 refused, 2 no answer.",
+    )
+    add_zenoh_options(p, "client")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="seconds to wait for the acknowledgement (default 5)",
+    )
+    kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=type(p))
+    kinds.required = True
+    sp = kinds.add_parser("setpoint", help="fly to X Y Z (ENU, m) and hold")
+    sp.add_argument("position", type=float, nargs=3, metavar=("X", "Y", "Z"))
+    sp.add_argument("--yaw", type=float, default=0.0, help="rad, ENU (default 0)")
+    wp = kinds.add_parser("waypoints", help="fly through waypoints, smoothly")
+    wp.add_argument(
+        "file",
+        nargs="?",
+        metavar="FILE.json",
+        help='a waypoints payload: {"waypoints":[{"position":[x,y,z]},...]}',
+    )
+    wp.add_argument(
+        "--point",
+        type=float,
+        nargs=3,
+        action="append",
+        metavar=("X", "Y", "Z"),
+        help="a waypoint (repeat for more)",
+    )
+    wp.add_argument("--speed", type=float, default=1.0, help="cruise speed, m/s (default 1)")
+    wp.add_argument("--yaw", type=float, default=0.0, help="yaw at every --point (default 0)")
+    tp = kinds.add_parser("trajectory", help="a named trajectory: helix | hover")
+    tp.add_argument("name", choices=schemas.TRAJECTORY_TYPES)
+    tp.add_argument(
+        "--position",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="hover point (default: where the reference is)",
+    )
+    tp.add_argument("--yaw", type=float, default=0.0)
+    p.set_defaults(func=cmd_send)
+
+    p = sub.add_parser(
+        "watch",
+        help="print a controller's live state",
+        description="Print quadctl/<vehicle>/state and status as they arrive.",
+    )
+    add_zenoh_options(p, "client")
+    p.add_argument("--count", type=int, metavar="N", help="stop after N states")
+    p.add_argument("--timeout", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--json", action="store_true", help="print the raw JSON states")
+    p.set_defaults(func=cmd_watch)

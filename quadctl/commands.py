@@ -1,0 +1,279 @@
+"""Commands in flight: decoded setpoints, waypoints and trajectories (SPEC §5) → the
+reference the control law follows, switched without a jump.
+
+`ReferenceManager.sample(t)` is the controller's one source of p^d, ṗ^d, p̈^d, ψ^d. New
+commands are planned on a worker thread (a 1,000-point plan takes ≈ 0.5 s) from the state
+the current reference will have at the switch time t_s, and take over at t_s exactly, so
+p^d, ṗ^d and p̈^d stay continuous. In lockstep t_s is the next control step and the
+control loop waits for the plan (the plant waits too); in real time t_s leaves a margin
+for planning and a late plan is planned again from a later t_s.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bridge.schemas import (
+    FlightVolume,
+    SchemaError,
+    SetpointCommand,
+    TrajectoryCommand,
+    WaypointsCommand,
+)
+from quadctl.params import LimitParams
+from quadctl.state import Reference
+from quadctl.trajectory import (
+    Chain,
+    Helix,
+    MinimumJerkWaypoints,
+    Trajectory,
+    setpoint_trajectory,
+    stopping_point,
+    transition,
+    waypoint_trajectory,
+)
+
+Done = Callable[[bool, str | None], None]
+_LATE_RETRIES = 3
+_LOCKSTEP_PLAN_TIMEOUT_S = 30.0
+
+
+def plan(
+    cmd, start: Reference, t_start: float, limits: LimitParams, volume: FlightVolume
+) -> Trajectory:
+    """The trajectory for one command, starting from the reference state `start` at t_start.
+
+    Raises SchemaError (naming the field) when the command cannot be flown inside `volume`.
+    """
+    if isinstance(cmd, SetpointCommand):
+        if cmd.velocity is not None:
+            volume.check(
+                stopping_point(cmd.position, cmd.velocity, limits.max_accel), field="velocity"
+            )
+        return setpoint_trajectory(
+            start,
+            t_start,
+            cmd.position,
+            cmd.yaw,
+            cmd.velocity,
+            cmd.acceleration,
+            limits.max_speed,
+            limits.max_accel,
+        )
+    if isinstance(cmd, WaypointsCommand):
+        points = [(w.position, w.yaw) for w in cmd.waypoints]
+        speed = min(cmd.speed, limits.max_speed)
+        return waypoint_trajectory(start, t_start, points, speed, limits.max_accel)
+    if isinstance(cmd, TrajectoryCommand):
+        if cmd.type == "hover":
+            target = cmd.position if cmd.position is not None else start.position
+            traj = setpoint_trajectory(
+                start,
+                t_start,
+                target,
+                cmd.yaw,
+                max_speed=limits.max_speed,
+                max_accel=limits.max_accel,
+            )
+            traj.name = "hover"
+            return traj
+        if cmd.type == "helix":
+            helix = Helix()
+            first = helix.sample(0.0)
+            volume.check(first.position, field="type")
+            lead_in = transition(start, t_start, first, limits.max_speed, limits.max_accel)
+            t0 = lead_in.end_time
+            return Chain(lead_in, Helix(t0=t0), t0, name="helix")
+    raise SchemaError("kind", f"cannot plan a {type(cmd).__name__}")
+
+
+@dataclass
+class _Request:
+    kind: str
+    cmd: object
+    done: Done
+    attempt: int = 0
+
+
+@dataclass
+class _Plan:
+    request: _Request
+    trajectory: Trajectory
+    t_switch: float
+
+
+class ReferenceManager:
+    """The active trajectory, commands switched in at a planned time, and flight events."""
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        limits: LimitParams,
+        volume: FlightVolume,
+        dt: float,
+        lockstep: bool = True,
+    ):
+        self.limits, self.volume, self.dt, self.lockstep = limits, volume, dt, lockstep
+        self.active = trajectory
+        self.events: collections.deque[dict] = collections.deque(maxlen=1000)
+        self._cv = threading.Condition()
+        self._queued: _Request | None = None
+        self._planning_until: float | None = None
+        self._ready: _Plan | None = None
+        self._t: float | None = None
+        self._rate = 1.0  # simulated seconds per wall second, measured
+        self._clock: tuple[float, float] | None = None
+        self._watched: Trajectory | None = None
+        self._next_waypoint = 0
+        self._finished = False
+        self._closed = False
+        self._worker = threading.Thread(target=self._plan_loop, name="planner", daemon=True)
+        self._worker.start()
+
+    @property
+    def mode(self) -> str:
+        return self.active.name
+
+    def submit(self, kind: str, cmd, done: Done) -> None:
+        """Queue a decoded command; `done(ok, error)` is called once it is taken or refused.
+        A newer command replaces one that is still waiting (latest wins)."""
+        with self._cv:
+            if self._queued is not None:
+                self._queued.done(False, "superseded by a newer command")
+            self._queued = _Request(kind, cmd, done)
+            self._cv.notify_all()
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            if self._queued is not None:
+                self._queued.done(False, "controller stopping")
+                self._queued = None
+            self._cv.notify_all()
+        self._worker.join(timeout=2.0)
+
+    # --- control thread ---------------------------------------------------------------
+
+    def sample(self, t: float) -> Reference:
+        """p^d, ṗ^d, p̈^d, ψ^d at control step time t (call once per step, t increasing)."""
+        self._note_time(t)
+        if self._ready is not None or self._planning_until is not None:
+            self._take_plan(t)
+        active = self.active
+        if isinstance(active, Chain) and t >= active.t_switch:
+            active = self.active = active.second
+        ref = active.sample(t)
+        self._watch(active, t)
+        return ref
+
+    def _note_time(self, t: float) -> None:
+        now = time.monotonic()
+        if self._clock is None:
+            self._clock = (t, now)
+        elif now - self._clock[1] >= 1.0:
+            t0, w0 = self._clock
+            self._rate = max(0.1, (t - t0) / (now - w0))
+            self._clock = (t, now)
+        with self._cv:
+            first = self._t is None
+            self._t = t
+            if first:
+                self._cv.notify_all()
+
+    def _take_plan(self, t: float) -> None:
+        with self._cv:
+            if self.lockstep and self._planning_until is not None and t >= self._planning_until:
+                self._cv.wait_for(
+                    lambda: self._planning_until is None, timeout=_LOCKSTEP_PLAN_TIMEOUT_S
+                )
+            ready, self._ready = self._ready, None
+            self._cv.notify_all()
+        if ready is None:
+            return
+        request = ready.request
+        if t <= ready.t_switch + 1e-9:
+            self.active = Chain(self.active, ready.trajectory, ready.t_switch)
+            self.events.append(
+                {
+                    "event": "accepted",
+                    "kind": request.kind,
+                    "mode": ready.trajectory.name,
+                    "t": ready.t_switch,
+                }
+            )
+            request.done(True, None)
+        elif request.attempt + 1 < _LATE_RETRIES:
+            request.attempt += 1
+            with self._cv:
+                if self._queued is None:
+                    self._queued = request
+                    self._cv.notify_all()
+                else:
+                    request.done(False, "superseded by a newer command")
+        else:
+            request.done(False, "planning could not keep up with the flight; try fewer points")
+
+    def _watch(self, active: Trajectory, t: float) -> None:
+        if active is not self._watched:
+            self._watched, self._next_waypoint, self._finished = active, 0, False
+        if isinstance(active, MinimumJerkWaypoints):
+            times = active.waypoint_times
+            while self._next_waypoint < len(times) and t >= times[self._next_waypoint]:
+                self.events.append(
+                    {
+                        "event": "waypoint_reached",
+                        "index": self._next_waypoint,
+                        "of": len(times),
+                        "t": times[self._next_waypoint],
+                    }
+                )
+                self._next_waypoint += 1
+        end = active.end_time
+        if not self._finished and end is not None and t >= end:
+            self._finished = True
+            self.events.append({"event": "trajectory_finished", "mode": active.name, "t": end})
+
+    # --- planner thread ---------------------------------------------------------------
+
+    def _plan_loop(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(
+                    lambda: (
+                        self._closed
+                        or (
+                            self._queued is not None and self._t is not None and self._ready is None
+                        )
+                    )
+                )
+                if self._closed:
+                    return
+                request, self._queued = self._queued, None
+                t_switch = self._t + self.dt + self._margin(request)
+                self._planning_until = t_switch
+                base = self.active
+            try:
+                traj = plan(request.cmd, base.sample(t_switch), t_switch, self.limits, self.volume)
+            except (SchemaError, ValueError) as exc:
+                with self._cv:
+                    self._planning_until = None
+                    self._cv.notify_all()
+                request.done(False, str(exc))
+                continue
+            with self._cv:
+                self._planning_until = None
+                self._ready = _Plan(request, traj, t_switch)
+                self._cv.notify_all()
+
+    def _margin(self, request: _Request) -> float:
+        """Simulated time to leave for planning: none in lockstep (the loop waits)."""
+        if self.lockstep:
+            return 0.0
+        points = len(getattr(request.cmd, "waypoints", ())) + 1
+        wall = (0.05 + 0.001 * points) * (2**request.attempt)
+        return math.ceil(wall * self._rate / self.dt) * self.dt
