@@ -1,0 +1,174 @@
+"""Commands in flight: planning from the current reference and switching without a jump."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from bridge.schemas import (
+    FlightVolume,
+    SetpointCommand,
+    TrajectoryCommand,
+    Waypoint,
+    WaypointsCommand,
+)
+from quadctl.commands import ReferenceManager
+from quadctl.params import LimitParams
+from quadctl.trajectory import Helix, Hover
+
+DT = 0.002
+LIMITS = LimitParams()
+
+
+class Outcome:
+    """What `done(ok, error)` reported, with an event to wait on."""
+
+    def __init__(self):
+        self.result = None
+        self.event = threading.Event()
+
+    def __call__(self, ok, error):
+        self.result = (ok, error)
+        self.event.set()
+
+
+def fly(manager, t0, steps):
+    return [(t0 + k * DT, manager.sample(t0 + k * DT)) for k in range(steps)]
+
+
+def fly_until(manager, t0, done, steps):
+    """Step until the command is settled (commands arrive asynchronously), then `steps` more."""
+    t, samples = t0, []
+    for _ in range(100_000):
+        if done.event.is_set():
+            break
+        samples.append((t, manager.sample(t)))
+        t += DT
+        done.event.wait(0.0002)
+    return samples + fly(manager, t, steps)
+
+
+def max_jump(samples):
+    """Largest step-to-step change of p, v, a (a smooth reference moves O(dt) per step)."""
+    jumps = []
+    for field in ("position", "velocity", "acceleration"):
+        arr = np.array([getattr(ref, field) for _, ref in samples])
+        jumps.append(np.abs(np.diff(arr, axis=0)).max())
+    return jumps
+
+
+@pytest.fixture
+def helix_manager():
+    m = ReferenceManager(Helix(), LIMITS, FlightVolume(), DT, lockstep=True)
+    yield m
+    m.close()
+
+
+def test_waypoints_mid_helix_switch_without_a_jump(helix_manager):
+    m = helix_manager
+    before = fly(m, 0.0, 2500)  # 5 s along the helix, moving at several m/s
+    done = Outcome()
+    cmd = WaypointsCommand((Waypoint((0.0, 0.0, 5.0)), Waypoint((3.0, 3.0, 5.0))), speed=2.0)
+    m.submit("waypoints", cmd, done)
+    after = fly_until(m, 5.0, done, 2000)
+    assert done.result == (True, None)
+    assert m.mode == "waypoints"
+    # per-step change stays that of a smooth reference across the switch
+    assert max(max_jump(before[-5:] + after[:50])) < 0.05
+    assert [e["event"] for e in m.events][:1] == ["accepted"]
+
+
+def test_the_switch_is_exactly_continuous(helix_manager):
+    m = helix_manager
+    fly(m, 0.0, 500)
+    done = Outcome()
+    m.submit("setpoint", SetpointCommand((2.0, 2.0, 3.0)), done)
+    fly_until(m, 1.0, done, 3)
+    assert done.result == (True, None)
+    t_switch = m.events[0]["t"]
+    helix_ref = Helix().sample(t_switch)
+    ref = m.active.sample(t_switch)  # the new trajectory's first sample
+    assert ref.position == pytest.approx(helix_ref.position, abs=1e-12)
+    assert ref.velocity == pytest.approx(helix_ref.velocity, abs=1e-12)
+    assert ref.acceleration == pytest.approx(helix_ref.acceleration, abs=1e-12)
+
+
+def test_waypoints_are_reached_and_reported():
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 2)
+        done = Outcome()
+        points = (Waypoint((1.0, 0.0, 1.0)), Waypoint((1.0, 1.0, 1.5)), Waypoint((0.0, 1.0, 1.0)))
+        m.submit("waypoints", WaypointsCommand(points, 1.0), done)
+        samples = fly_until(m, 2 * DT, done, 10000)
+        assert done.result == (True, None)
+        reached = [e for e in m.events if e["event"] == "waypoint_reached"]
+        assert [e["index"] for e in reached] == [0, 1, 2]
+        assert any(e["event"] == "trajectory_finished" for e in m.events)
+        assert samples[-1][1].position == pytest.approx((0.0, 1.0, 1.0))
+    finally:
+        m.close()
+
+
+def test_hover_without_position_holds_where_the_reference_is():
+    m = ReferenceManager(Hover((3.0, -2.0, 4.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 2)
+        done = Outcome()
+        m.submit("trajectory", TrajectoryCommand("hover"), done)
+        samples = fly_until(m, 2 * DT, done, 100)
+        assert done.result == (True, None) and m.mode == "hover"
+        assert samples[-1][1].position == pytest.approx((3.0, -2.0, 4.0))
+    finally:
+        m.close()
+
+
+def test_a_setpoint_whose_stopping_point_leaves_the_volume_is_refused():
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 2)
+        done = Outcome()
+        m.submit("setpoint", SetpointCommand((95.0, 0.0, 5.0), velocity=(10.0, 0.0, 0.0)), done)
+        samples = fly_until(m, 2 * DT, done, 10)
+        ok, error = done.result
+        assert not ok and error.startswith("velocity[0]:")
+        assert m.mode == "hover" and samples[-1][1].position == (0.0, 0.0, 1.0)
+    finally:
+        m.close()
+
+
+def test_latest_command_wins_and_the_older_one_is_told():
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        first, second = Outcome(), Outcome()
+        # no sample yet: the planner waits for the first control step, so both queue up
+        m.submit("setpoint", SetpointCommand((1.0, 0.0, 1.0)), first)
+        m.submit("setpoint", SetpointCommand((0.0, 1.0, 1.0)), second)
+        fly_until(m, 0.0, second, 5000)
+        assert first.result == (False, "superseded by a newer command")
+        assert second.result == (True, None)
+        assert m.sample(10.0).position == pytest.approx((0.0, 1.0, 1.0))
+    finally:
+        m.close()
+
+
+def test_real_time_mode_switches_at_a_planned_future_time():
+    m = ReferenceManager(Helix(), LIMITS, FlightVolume(), DT, lockstep=False)
+    try:
+        fly(m, 0.0, 10)
+        done = Outcome()
+        m.submit("setpoint", SetpointCommand((0.0, 0.0, 2.0)), done)
+        t = 10 * DT
+        while not done.event.is_set() and t < 5.0:  # the loop never waits for the planner
+            m.sample(t)
+            t += DT
+            done.event.wait(0.001)
+        assert done.result == (True, None)
+        t_switch = m.events[0]["t"]
+        assert t_switch > 10 * DT  # planned ahead, with a margin
+        ref = m.active.sample(t_switch)
+        assert ref.position == pytest.approx(Helix().sample(t_switch).position, abs=1e-12)
+    finally:
+        m.close()
