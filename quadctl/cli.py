@@ -192,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dir", metavar="DIR", help="directory holding record.npz")
     p.set_defaults(func=cmd_report)
+
+    from quadctl.sitl_commands import add_sitl_commands  # here: it imports this module
+
+    add_sitl_commands(sub)
     return parser
 
 
@@ -214,4 +218,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the imported module's main, not this __main__ copy: modules that import
+    # quadctl.cli (the SITL commands) raise *its* UsageError, which main must catch.
+    from quadctl.cli import main as _main
+
+    sys.exit(_main())

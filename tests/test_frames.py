@@ -527,3 +527,27 @@ def test_global_position_int_heading_packs():
     d = mavlink2.MAVLink(None).decode(bytearray(msg.pack(mav)))
     assert d.hdg == 27000
     assert d.lat == 473977420
+
+
+# --- fast local tangent plane ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("home", [f.Home(), f.Home(0.0, 0.0, 0.0), f.Home(-60.5, -120.25, 1500.0)])
+def test_local_tangent_plane_matches_pymap3d_within_1mm(home):
+    ltp = f.LocalTangentPlane(home)
+    rng = np.random.default_rng(11)
+    for enu in rng.uniform(-200.0, 200.0, (400, 3)):
+        lat, lon, alt = ltp.to_geodetic(*enu)
+        assert np.abs(np.array(f.geodetic_to_enu(lat, lon, alt, home)) - enu).max() < 1e-3
+        back = ltp.to_enu(*f.enu_to_geodetic(tuple(enu), home))
+        assert np.abs(np.array(back) - enu).max() < 1e-3
+
+
+def test_local_tangent_plane_falls_back_to_pymap3d_outside_its_radius():
+    ltp = f.LocalTangentPlane(radius=250.0)
+    far = (3000.0, -5000.0, 400.0)
+    assert ltp.to_geodetic(*far) == f.enu_to_geodetic(far)
+    geo = f.enu_to_geodetic(far)
+    assert ltp.to_enu(*geo) == f.geodetic_to_enu(*geo)
+    with pytest.raises(ValueError):
+        f.LocalTangentPlane(radius=0.0)

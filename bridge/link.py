@@ -1,0 +1,170 @@
+"""MAVLink transports: a pymavlink connection string in, raw frames in and out (SPEC §4).
+
+Every link is opened with `mavutil.mavlink_connection`, so UDP, TCP and serial strings all
+work. The UDP hot path then uses the socket directly: pymavlink's `mavudp.write` in server
+mode sends to every address that ever wrote to it (a fault injector too), and its
+`recv_msg` does per-message bookkeeping quadctl does not need. Frames are built and parsed
+by `bridge.mavlink`; this module only moves bytes, and writes .tlog files.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import socket
+import struct
+import time
+
+os.environ["MAVLINK20"] = "1"  # before importing mavutil: MAVLink 2 framing
+
+from pymavlink import mavutil
+
+RECV_BYTES = 65535
+#: Lockstep links poll this long before sleeping: longer than either side's turnaround.
+LOCKSTEP_SPIN_S = 0.001
+_LISTEN_SCHEMES = ("udpin:", "udp:")
+
+
+class LinkError(Exception):
+    """A link that cannot be opened; the message is one line naming the connection string."""
+
+
+def _check_port_free(url: str) -> None:
+    """mavutil binds UDP servers with SO_REUSEADDR, which on Linux lets a second process bind
+    the same port silently. Probe without it first, so "already in use" is an error."""
+    scheme = next(s for s in _LISTEN_SCHEMES if url.startswith(s))
+    host, _, port = url[len(scheme) :].rpartition(":")
+    try:
+        port_number = int(port)
+    except ValueError:
+        raise LinkError(f"{url}: expected {scheme}HOST:PORT") from None
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, port_number))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(f"{url}: UDP port {port_number} is already in use") from None
+        raise LinkError(f"{url}: cannot listen: {exc.strerror or exc}") from None
+    finally:
+        probe.close()
+
+
+class Link:
+    """One MAVLink connection: `recv()` returns the next datagram (or stream chunk) or None
+    after `timeout` seconds (UDP: after polling `spin` seconds); `send(frame)` sends to the
+    peer.
+
+    The peer of a UDP client (udpout) is its fixed destination. A UDP server (udpin) has no
+    peer until `reply_to(address)` names one; `last_address` is the sender of the last
+    datagram received.
+    """
+
+    def __init__(
+        self, url: str, timeout: float, system: int = 1, component: int = 1, spin: float = 0.0
+    ):
+        if url.startswith(_LISTEN_SCHEMES):
+            _check_port_free(url)
+        try:
+            conn = mavutil.mavlink_connection(
+                url, source_system=system, source_component=component, autoreconnect=True
+            )
+        except Exception as exc:  # pymavlink raises anything from ValueError to SerialException
+            raise LinkError(f"{url}: cannot open: {exc}") from None
+        self.url, self.conn, self.timeout, self.spin = url, conn, timeout, spin
+        self.datagram = isinstance(conn, mavutil.mavudp)
+        self.last_address: tuple | None = None
+        self.peer: tuple | None = None
+        self._sock: socket.socket | None = None
+        self._server = False
+        if self.datagram:
+            self._sock = conn.port  # non-blocking, as mavutil leaves it
+            self._server = conn.udp_server
+        self.sent = 0
+        self.received = 0
+
+    @property
+    def is_server(self) -> bool:
+        """A UDP server: it replies to whoever `reply_to` names."""
+        return self._sock is not None and self._server
+
+    def reply_to(self, address: tuple) -> None:
+        """Send to `address` from now on (a UDP server's current peer)."""
+        self.peer = address
+
+    def recv(self) -> bytes | None:
+        """The next datagram or stream chunk, or None when nothing came within the timeout.
+
+        A UDP link first polls for `spin` seconds without sleeping: a reply that comes
+        within it is picked up without the scheduler's wake-up latency, which on a VM is
+        larger than the whole lockstep exchange. Then it blocks for up to `timeout`."""
+        sock = self._sock
+        if sock is not None:
+            data = self._recv_now(sock)
+            if data is None and self.spin > 0.0:
+                clock = time.perf_counter
+                end = clock() + self.spin
+                while data is None and clock() < end:
+                    data = self._recv_now(sock)
+            if data is None and select.select((sock,), (), (), self.timeout)[0]:
+                data = self._recv_now(sock)
+            return data
+        fd = self.conn.fd
+        if fd is None or select.select([fd], [], [], self.timeout)[0]:
+            data = self.conn.recv()
+            if data:
+                self.received += 1
+                return bytes(data)
+            if fd is None:
+                time.sleep(self.timeout)
+        return None
+
+    def _recv_now(self, sock: socket.socket) -> bytes | None:
+        try:
+            data, self.last_address = sock.recvfrom(RECV_BYTES)
+        except (BlockingIOError, ConnectionRefusedError):
+            return None  # refused: an ICMP error from an earlier send, not data
+        self.received += 1
+        return data
+
+    def send(self, frame: bytes) -> None:
+        """Send one or more frames; a UDP server without a peer drops them. Transient send
+        errors (peer not listening yet, no route) are dropped too, as on any UDP link."""
+        if self.is_server:
+            if self.peer is None:
+                return
+            try:
+                self._sock.sendto(frame, self.peer)
+            except OSError:
+                return
+        else:
+            self.conn.write(frame)  # mavutil swallows socket errors itself
+        self.sent += 1
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+_TLOG_STAMP = struct.Struct(">Q")
+
+
+class TlogWriter:
+    """A .tlog: each frame preceded by its wall-clock time as big-endian µs since the epoch,
+    the format of MAVProxy and pymavlink's `mavlogdump.py`."""
+
+    def __init__(self, path: str):
+        try:
+            self._fh = open(path, "wb", buffering=1 << 16)  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise LinkError(f"{path}: cannot write the tlog: {exc.strerror}") from None
+        self.path = path
+        self.frames = 0
+
+    def write(self, data: bytes) -> None:
+        """Log `data`, one or more whole frames received or sent at the same instant."""
+        self._fh.write(_TLOG_STAMP.pack(int(time.time() * 1e6)))
+        self._fh.write(data)
+        self.frames += 1
+
+    def close(self) -> None:
+        self._fh.close()

@@ -1,0 +1,364 @@
+"""`quadctl plant`: the vehicle model of SPEC §1 behind a MAVLink link (SPEC §4).
+
+The plant listens (default udp 127.0.0.1:4560 + instance), learns its controller from the
+first HEARTBEAT or HIL_ACTUATOR_CONTROLS it receives, streams HIL_STATE (or
+HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
+
+- Lockstep (default): send state k, wait for the command whose time_usec echoes it, step one
+  control period. A state left unanswered for `RESEND_S` is sent again (a lost datagram
+  must not stall the run; the controller answers a repeat with the command it already sent).
+- Real time: step on the wall clock at absolute deadlines (`rate` × speed factor), sleeping
+  on the socket in chunks of at most `SLEEP_CHUNK_S` and busy-waiting the last `spin`
+  seconds (default `SPIN_S`; a VM can wake a sleeping process milliseconds late, so a
+  spin as long as the period buys the tightest timing for a core). Each tick steps with the
+  latest command, then sends the new state; a tick more than half a period late counts as
+  a missed deadline. A command older than `STALE_S` of simulated time is replaced by
+  motors off, as PX4's Gazebo plugin does.
+
+Garbage datagrams and bad-CRC frames are counted and ignored. SIGINT/SIGTERM stop the loop
+within one receive timeout and print a final one-line summary on stderr.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+from bridge import mavlink as wire
+from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
+from bridge.link import Link
+from plant.disturbances import for_scenario
+from plant.dynamics import Quadrotor
+from quadctl.params import VehicleParams
+
+PLANT_PORT = 4560
+COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
+RECV_TIMEOUT_S = 0.02  # bounds the reaction to a stop signal
+RESEND_S = 0.05  # lockstep: repeat an unanswered state after this long
+STALE_S = 0.2  # real time: an older command means motors off (simulated seconds)
+SPIN_S = 0.0003  # real time: busy-wait this close to a deadline instead of sleeping (default)
+SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
+REANCHOR_PERIODS = 10  # real time: further behind than this, restart the clock
+HEARTBEAT_S = 1.0
+NOTICE_S = 1.0
+
+
+def default_listen(instance: int) -> str:
+    return f"udpin:127.0.0.1:{PLANT_PORT + instance}"
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    listen: str
+    rate: float = 500.0
+    scenario: int = 1
+    seed: int = 0
+    duration: float | None = None  # simulated seconds, None = until signalled
+    realtime: bool = False
+    speed_factor: float = 1.0
+    state_message: str = "euler"  # or "quaternion"
+    substeps: int = 1
+    home: Home = DEFAULT_HOME
+    system: int = 1
+    spin: float = SPIN_S  # real time: busy-wait before each deadline, s
+
+
+def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
+    """What an accelerometer reads, body FLU (m/s²): Rᵀ(η)(v̇ + g z₃) at the plant's state."""
+    x = plant.x
+    d = plant.derivative(
+        x, plant.wrench(plant.omega), plant.disturbance_inner, plant.disturbance_outer
+    )
+    ax, ay, az = d[9], d[10], d[11] + plant.vehicle.gravity
+    sphi, cphi = math.sin(x[0]), math.cos(x[0])
+    sth, cth = math.sin(x[1]), math.cos(x[1])
+    spsi, cpsi = math.sin(x[2]), math.cos(x[2])
+    # columns of R = Rz(ψ) Ry(θ) Rx(φ): the body axes in the world frame
+    return (
+        cth * cpsi * ax + cth * spsi * ay - sth * az,
+        (sphi * sth * cpsi - cphi * spsi) * ax
+        + (sphi * sth * spsi + cphi * cpsi) * ay
+        + sphi * cth * az,
+        (cphi * sth * cpsi + sphi * spsi) * ax
+        + (cphi * sth * spsi - sphi * cpsi) * ay
+        + cphi * cth * az,
+    )
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+class PlantDaemon:
+    """The plant's event loop. `run()` returns the process exit status."""
+
+    def __init__(self, vehicle: VehicleParams, settings: PlantSettings, link: Link):
+        self.vehicle, self.cfg, self.link = vehicle, settings, link
+        self.dt = 1.0 / settings.rate
+        self.plant = Quadrotor(vehicle, self.dt, settings.substeps)
+        self.disturbance = for_scenario(settings.scenario, self.dt, settings.seed)
+        self.ltp = LocalTangentPlane(settings.home)
+        self.mav = wire.new_mavlink(settings.system, COMPONENT)
+        self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), link.datagram)
+        self._encode = (
+            wire.encode_hil_state_quaternion
+            if settings.state_message == "quaternion"
+            else wire.encode_hil_state
+        )
+        self.omega_max = vehicle.motors.omega_max
+        self.stop_requested = False
+        self.steps = 0
+        self.commands = 0
+        self.unmatched = 0  # lockstep: commands that answer no state being waited on
+        self.resent = 0
+        self.motors_off = 0  # real time: steps run with motors off (no or stale command)
+        self.ignored = 0  # valid messages the plant has no use for
+        self.latency: list[float] = []  # state sent -> its command received, s
+        self.lateness: list[float] = []  # real time: tick start - deadline, s
+        self.missed = 0
+        self.reanchored = 0
+        self._peer_known = False
+        self._omega = (0.0, 0.0, 0.0, 0.0)
+        self._command_t = -math.inf  # simulated time the latest command arrived
+        self._awaited = -1  # time_usec of the state waiting for its command
+        self._answered = False
+        self._frame: bytes | None = None
+        self._sent_at = 0.0
+        self._next_heartbeat = 0.0
+        self._flag_warned = False
+        self._started = time.perf_counter()
+
+    # --- messages -------------------------------------------------------------------------
+
+    def _handle(self, data: bytes) -> None:
+        for kind, m, _ in self.decoder.feed(data):
+            if kind is wire.HIL_ACTUATOR_CONTROLS:
+                self._on_command(m)
+            elif kind is wire.HEARTBEAT:
+                if m.type != wire.mavlink2.MAV_TYPE_GCS and (
+                    not self._peer_known or self.link.last_address != self.link.peer
+                ):
+                    self._set_peer()  # a (re)started controller: it gets the current state
+                    if self._frame is not None and not self._answered:
+                        self.link.send(self._frame)
+            else:
+                self.ignored += 1
+
+    def _set_peer(self) -> None:
+        address = self.link.last_address
+        if address is not None and address != self.link.peer:
+            self.link.reply_to(address)
+            print(f"plant: controller at {address[0]}:{address[1]}", file=sys.stderr, flush=True)
+        self._peer_known = True
+
+    def _on_command(self, v: tuple) -> None:
+        """HIL_ACTUATOR_CONTROLS wire values: time_usec, flags, controls[16], mode."""
+        self.commands += 1
+        if self.link.last_address != self.link.peer:
+            self._set_peer()
+        lockstep_flag = bool(v[1] & wire.LOCKSTEP)
+        if lockstep_flag == self.cfg.realtime and not self._flag_warned:
+            self._flag_warned = True
+            mode = "real time" if self.cfg.realtime else "lockstep"
+            print(
+                f"plant: warning: the controller's lockstep flag is "
+                f"{'set' if lockstep_flag else 'clear'} but the plant runs in {mode}",
+                file=sys.stderr,
+                flush=True,
+            )
+        if v[0] == self._awaited and not self._answered:
+            self._answered = True
+            self.latency.append(time.perf_counter() - self._sent_at)
+        elif not self.cfg.realtime:
+            self.unmatched += 1
+            return
+        self._omega = wire.actuator_command(v, self.omega_max)[0]
+        self._command_t = self.plant.t
+
+    def _poll(self) -> bool:
+        """Receive and handle one datagram; False on timeout."""
+        data = self.link.recv()
+        if data is None:
+            return False
+        self._handle(data)
+        return True
+
+    def _send_state(self) -> None:
+        plant = self.plant
+        state = plant.state()
+        self._frame = self._encode(self.mav, self.ltp, state, specific_force(plant))
+        self._awaited = wire.sim_time_usec(state.t)
+        self._answered = False
+        self._sent_at = time.perf_counter()
+        self.link.send(self._frame)
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + HEARTBEAT_S
+            self.link.send(
+                wire.encode_heartbeat(
+                    self.mav,
+                    wire.mavlink2.MAV_TYPE_GENERIC,
+                    wire.HIL_ENABLED,
+                    wire.mavlink2.MAV_STATE_ACTIVE,
+                )
+            )
+
+    def _wait_for_controller(self) -> bool:
+        """Block until a controller has contacted the plant; False if stopped first."""
+        notice = time.perf_counter() + NOTICE_S
+        while not self._peer_known:
+            if self.stop_requested:
+                return False
+            self._poll()
+            if time.perf_counter() >= notice:
+                notice += NOTICE_S
+                print(
+                    f"plant: waiting for a controller on {self.link.url}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        return True
+
+    # --- loops -------------------------------------------------------------------------------
+
+    def _step(self) -> None:
+        self.plant.step(self._omega, *self.disturbance.sample())
+        self.steps += 1
+
+    def _done(self) -> bool:
+        limit = self._step_limit
+        return self.stop_requested or (limit is not None and self.steps >= limit)
+
+    def _run_lockstep(self) -> None:
+        while not self._done():
+            self._send_state()
+            resend = time.perf_counter() + RESEND_S
+            notice = time.perf_counter() + NOTICE_S
+            while not self._answered:
+                if self.stop_requested:
+                    return
+                if self._poll():
+                    continue
+                now = time.perf_counter()
+                self._heartbeat(now)
+                if now >= resend:
+                    resend = now + RESEND_S
+                    self.resent += 1
+                    self.link.send(self._frame)
+                if now >= notice:
+                    notice = now + NOTICE_S
+                    print(
+                        f"plant: waiting for the controller to answer the state at "
+                        f"t = {self.plant.t:.3f} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+            self._step()
+            self._heartbeat(time.perf_counter())
+
+    def _run_realtime(self) -> None:
+        period = self.dt / self.cfg.speed_factor
+        clock = time.perf_counter
+        deadline = clock()
+        link = self.link
+        half = 0.5 * period
+        spin = self.cfg.spin
+        first = True
+        while not self._done():
+            # sleep on the socket (handling commands) until `spin` before the deadline,
+            while True:
+                remaining = deadline - clock() - spin
+                if remaining <= 0.0:
+                    break
+                link.timeout = min(remaining, SLEEP_CHUNK_S)
+                if self._poll():
+                    continue
+                if self.stop_requested:
+                    return
+            # then busy-wait, still handling commands
+            link.timeout = 0.0
+            while clock() < deadline:
+                self._poll()
+            if self.stop_requested:
+                return
+            late = clock() - deadline
+            if late > REANCHOR_PERIODS * period:
+                self.reanchored += 1
+                deadline = clock()
+                late = 0.0
+            self.lateness.append(late)
+            if late > half:
+                self.missed += 1
+            if not first:
+                if self.plant.t - self._command_t > STALE_S:
+                    self._omega = (0.0, 0.0, 0.0, 0.0)
+                    self.motors_off += 1
+                self._step()
+            first = False
+            self._send_state()
+            self._heartbeat(clock())
+            deadline += period
+        link.timeout = RECV_TIMEOUT_S
+
+    def run(self) -> int:
+        cfg = self.cfg
+        self._step_limit = None if cfg.duration is None else round(cfg.duration * cfg.rate)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._request_stop)
+        mode = f"real time x{cfg.speed_factor:g}" if cfg.realtime else "lockstep"
+        message = wire.STATE_MESSAGES[cfg.state_message]
+        print(
+            f"plant: listening on {self.link.url}, {mode}, {cfg.rate:g} Hz, "
+            f"scenario {cfg.scenario}, sending {message}",
+            file=sys.stderr,
+            flush=True,
+        )
+        try:
+            if self._wait_for_controller():
+                self._started = time.perf_counter()
+                if cfg.realtime:
+                    self._run_realtime()
+                else:
+                    self._run_lockstep()
+        finally:
+            self.link.close()
+            print(self.summary(), file=sys.stderr, flush=True)
+        return 0
+
+    def _request_stop(self, signum, frame) -> None:
+        self.stop_requested = True
+
+    def summary(self) -> str:
+        """The final line: `plant: summary key=value ...` (tests and benchmarks parse it)."""
+        wall = time.perf_counter() - self._started
+        fields = {
+            "steps": self.steps,
+            "sim_s": f"{self.plant.t:.3f}",
+            "wall_s": f"{wall:.3f}",
+            "commands": self.commands,
+            "unmatched": self.unmatched,
+            "resent": self.resent,
+            **self.decoder.counters(),
+            "ignored": self.ignored,
+        }
+        p50, p99 = _percentile(self.latency, 0.5), _percentile(self.latency, 0.99)
+        if p50 is not None:
+            fields["latency_p50_us"] = f"{p50 * 1e6:.1f}"
+            fields["latency_p99_us"] = f"{p99 * 1e6:.1f}"
+        if self.cfg.realtime:
+            fields["motors_off"] = self.motors_off
+            fields["missed"] = self.missed
+            fields["reanchored"] = self.reanchored
+            jitter = [abs(b - a) for a, b in zip(self.lateness, self.lateness[1:], strict=False)]
+            for q in (0.5, 0.99):
+                value = _percentile(jitter, q)
+                if value is not None:
+                    fields[f"jitter_p{round(q * 100)}_us"] = f"{value * 1e6:.1f}"
+        return "plant: summary " + " ".join(f"{k}={v}" for k, v in fields.items())

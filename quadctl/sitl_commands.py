@@ -1,0 +1,448 @@
+"""The SITL subcommands of SPEC §6: `plant`, `controller`, `up` and `router`.
+
+Argument definitions only import the standard library, so `quadctl --help` stays fast;
+each command imports its daemon when it runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from quadctl.cli import (
+    UsageError,
+    emit_metrics,
+    load_flight_params,
+    positive_float,
+    positive_int,
+    progress_printer,
+)
+
+PLANT_PORT = 4560
+GCS_URL = "udpout:127.0.0.1:14550"
+STATE_MESSAGE_CHOICES = ("euler", "quaternion")
+TRAJECTORY_CHOICES = ("hover", "helix")
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def home_point(text: str):
+    """`LAT,LON,ALT` in degrees and metres -> bridge.frames.Home."""
+    from bridge.frames import Home
+
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON,ALT, got {text!r}") from None
+    if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0 and abs(alt) < 1e5):
+        raise argparse.ArgumentTypeError(f"home out of range: {text!r}")
+    return Home(lat, lon, alt)
+
+
+# --- shared option groups ---------------------------------------------------------------------
+
+
+def _add_vehicle_file(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--vehicle-file",
+        dest="vehicle_file",
+        metavar="FILE",
+        help="vehicle TOML (default: Table 1 of the paper, shipped)",
+    )
+
+
+def _add_scenario(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--scenario",
+        type=int,
+        choices=(1, 2, 3),
+        default=1,
+        help=f"section IV scenario 1, 2 or 3: {what} (default 1)",
+    )
+
+
+def _add_gains(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--gains",
+        default="tuned",
+        metavar="paper|tuned|FILE",
+        help="controller gains: 'paper' = Table 2 for the scenario's case, "
+        "'tuned' = quadctl's set (default), or a TOML file",
+    )
+
+
+def _add_rate(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--rate",
+        type=positive_float,
+        metavar="HZ",
+        help=f"control rate; plant and controller must agree (default {default})",
+    )
+
+
+def _add_realtime(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="step on the wall clock with the latest command (default: lockstep)",
+    )
+    p.add_argument(
+        "--speed-factor",
+        type=positive_float,
+        metavar="F",
+        help="with --realtime: simulated seconds per wall-clock second (default 1)",
+    )
+
+
+def _add_home(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--home",
+        type=home_point,
+        metavar="LAT,LON,ALT",
+        help="geodetic origin of the local frame (default 47.397742,8.545594,488)",
+    )
+
+
+def _add_substeps(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--substeps",
+        type=positive_int,
+        default=1,
+        help="RK4 substeps per control period (default 1)",
+    )
+
+
+def _speed_factor(args) -> float:
+    if args.speed_factor is not None and not args.realtime:
+        raise UsageError("--speed-factor needs --realtime")
+    return args.speed_factor or 1.0
+
+
+def _spin(args) -> float:
+    from plant.daemon import SPIN_S
+
+    if args.spin_ms is None:
+        return SPIN_S
+    if not args.realtime:
+        raise UsageError("--spin-ms needs --realtime")
+    return args.spin_ms / 1000.0
+
+
+def _home(args):
+    from bridge.frames import DEFAULT_HOME
+
+    return args.home or DEFAULT_HOME
+
+
+# --- plant ----------------------------------------------------------------------------------
+
+
+def cmd_plant(args) -> int:
+    from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError
+    from plant.daemon import RECV_TIMEOUT_S, PlantDaemon, PlantSettings, default_listen
+    from quadctl.params import load_vehicle
+
+    vehicle = load_vehicle(args.vehicle_file)
+    settings = PlantSettings(
+        listen=args.listen or default_listen(args.instance),
+        rate=args.rate or 500.0,
+        scenario=args.scenario,
+        seed=args.seed,
+        duration=args.duration,
+        realtime=args.realtime,
+        speed_factor=_speed_factor(args),
+        state_message=args.state_message,
+        substeps=args.substeps,
+        home=_home(args),
+        system=1 + args.instance,
+        spin=_spin(args),
+    )
+    try:
+        spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
+        link = Link(settings.listen, RECV_TIMEOUT_S, settings.system, spin=spin)
+    except LinkError as exc:
+        raise UsageError(str(exc)) from None
+    return PlantDaemon(vehicle, settings, link).run()
+
+
+def _add_plant(sub) -> None:
+    p = sub.add_parser(
+        "plant",
+        help="the vehicle model as a MAVLink SITL daemon",
+        description="Simulate the quadrotor of SPEC §1 and serve it over MAVLink: HIL_STATE "
+        "out, HIL_ACTUATOR_CONTROLS in (SPEC §4). Runs until SIGINT/SIGTERM or --duration.",
+    )
+    p.add_argument(
+        "--listen",
+        metavar="URL",
+        help="pymavlink connection string (default udpin:127.0.0.1:4560 + instance)",
+    )
+    p.add_argument(
+        "--instance",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="vehicle N: port 4560 + N, system id 1 + N (default 0)",
+    )
+    _add_rate(p, "500 Hz")
+    _add_realtime(p)
+    p.add_argument(
+        "--spin-ms",
+        type=non_negative_float,
+        metavar="MS",
+        help="with --realtime: busy-wait this long before each deadline instead of "
+        "sleeping (default 0.3; the period, e.g. 2 at 500 Hz, for the tightest timing)",
+    )
+    p.add_argument(
+        "--state-message",
+        choices=STATE_MESSAGE_CHOICES,
+        default="euler",
+        help="euler = HIL_STATE (default), quaternion = HIL_STATE_QUATERNION",
+    )
+    _add_scenario(p, "its disturbances")
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        metavar="S",
+        help="stop after S simulated seconds (default: run until signalled)",
+    )
+    _add_vehicle_file(p)
+    _add_substeps(p)
+    _add_home(p)
+    p.set_defaults(func=cmd_plant)
+
+
+# --- controller ---------------------------------------------------------------------------------
+
+
+def cmd_controller(args) -> int:
+    from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError, TlogWriter
+    from quadctl.controller_daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
+
+    vehicle, gains = load_flight_params(args)
+    if args.rate is not None:
+        gains = dataclasses.replace(gains, control_rate=args.rate)
+    settings = ControllerSettings(
+        trajectory=args.trajectory,
+        duration=args.duration,
+        lockstep=not args.realtime,
+        home=_home(args),
+        system=1 + args.instance,
+    )
+    plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
+    links = []
+    try:
+        spin = LOCKSTEP_SPIN_S if settings.lockstep else 0.0
+        plant = Link(plant_url, RECV_TIMEOUT_S, settings.system, spin=spin)
+        links.append(plant)
+        gcs = None
+        if args.gcs != "none":
+            gcs = Link(args.gcs, RECV_TIMEOUT_S, settings.system)
+            links.append(gcs)
+        tlog = TlogWriter(args.tlog) if args.tlog else None
+    except LinkError as exc:
+        for link in links:
+            link.close()
+        raise UsageError(str(exc)) from None
+    progress = progress_printer("controller") if args.duration else None
+    daemon = ControllerDaemon(vehicle, gains, settings, plant, gcs, tlog, progress)
+    try:
+        status = daemon.run()
+    finally:
+        _finish_controller(daemon, args, gains)
+    return status
+
+
+def _finish_controller(daemon, args, gains) -> None:
+    print(daemon.summary(), file=sys.stderr, flush=True)
+    if args.out and len(daemon.recorder):
+        daemon.recorder.save(
+            args.out,
+            scenario=args.scenario,
+            gains=args.gains,
+            dt=daemon.dt,
+            source="controller",
+        )
+        print(f"controller: record written to {args.out}", file=sys.stderr, flush=True)
+    metrics = daemon.metrics()
+    if metrics is None:
+        print("controller: fewer than two steps flown: no metrics", file=sys.stderr)
+        return
+    mode = "real time" if args.realtime else "lockstep"
+    header = (
+        f"{daemon.steps * daemon.dt:g} s over MAVLink ({mode}) at {gains.control_rate:g} Hz, "
+        f"trajectory {args.trajectory}, gains {args.gains}"
+    )
+    emit_metrics(metrics, args.json, header)
+
+
+def _add_controller(sub) -> None:
+    p = sub.add_parser(
+        "controller",
+        help="the flight controller as a MAVLink SITL daemon",
+        description="Run the BSMC/ISMC cascade of SPEC §2 against a MAVLink plant: answer "
+        "each HIL_STATE with HIL_ACTUATOR_CONTROLS and send GCS telemetry (SPEC §4).",
+    )
+    p.add_argument(
+        "--plant",
+        metavar="URL",
+        help="pymavlink connection string (default udpout:127.0.0.1:4560 + instance)",
+    )
+    p.add_argument(
+        "--instance",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="vehicle N: plant port 4560 + N, system id 1 + N (default 0)",
+    )
+    p.add_argument(
+        "--gcs",
+        default=GCS_URL,
+        metavar="URL|none",
+        help=f"where telemetry goes (default {GCS_URL})",
+    )
+    _add_rate(p, "the gains' control_rate, 500 Hz")
+    p.add_argument(
+        "--trajectory",
+        choices=TRAJECTORY_CHOICES,
+        default="hover",
+        help="initial trajectory: hover where the first state is (default), or the "
+        "paper's helix starting at the first state's time",
+    )
+    _add_gains(p)
+    _add_scenario(p, "selects the gains case; the plant carries the disturbances")
+    _add_vehicle_file(p)
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        metavar="S",
+        help="stop after S simulated seconds (default: run until signalled)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="the plant runs in real time: clear the lockstep flag",
+    )
+    p.add_argument("--tlog", metavar="FILE", help="write the MAVLink traffic as a .tlog")
+    p.add_argument("--out", metavar="DIR", help="write record.npz here on exit")
+    p.add_argument(
+        "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+    )
+    _add_home(p)
+    p.set_defaults(func=cmd_controller)
+
+
+# --- up ---------------------------------------------------------------------------------------
+
+
+def cmd_up(args) -> int:
+    from quadctl.up import fly_up
+
+    _speed_factor(args)
+    load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
+    return fly_up(args)
+
+
+def _add_up(sub) -> None:
+    p = sub.add_parser(
+        "up",
+        help="fly a scenario over MAVLink: plant and controller as processes",
+        description="Start the plant and the controller as separate processes on loopback "
+        "(free ports when the defaults are taken), fly a scenario to the end, print the "
+        "metrics of SPEC §3 and write the record, the tlog and the plots.",
+    )
+    _add_scenario(p, "1 no disturbance, 2 white noise, 3 wind gusts")
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=30.0,
+        metavar="S",
+        help="simulated seconds (default 30, as in the paper)",
+    )
+    _add_gains(p)
+    _add_vehicle_file(p)
+    p.add_argument(
+        "--trajectory",
+        choices=TRAJECTORY_CHOICES,
+        default="helix",
+        help="what to fly: the paper's helix (default) or hover at the start",
+    )
+    _add_rate(p, "500 Hz")
+    _add_realtime(p)
+    p.add_argument(
+        "--state-message",
+        choices=STATE_MESSAGE_CHOICES,
+        default="euler",
+        help="euler = HIL_STATE (default), quaternion = HIL_STATE_QUATERNION",
+    )
+    _add_substeps(p)
+    p.add_argument(
+        "--gcs",
+        default=GCS_URL,
+        metavar="URL|none",
+        help=f"where the controller sends telemetry (default {GCS_URL})",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write record.npz, flight.tlog and plots here (default runs/<date-time>)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+    )
+    p.set_defaults(func=cmd_up)
+
+
+# --- router -----------------------------------------------------------------------------------
+
+
+def cmd_router(args) -> int:
+    from quadctl.zenoh_router import run_router
+
+    return run_router(args.listen)
+
+
+def _add_router(sub) -> None:
+    p = sub.add_parser(
+        "router",
+        help="a zenoh router (for setups across containers or hosts)",
+        description="Run a zenoh session in router mode until SIGINT/SIGTERM, so controllers "
+        "and senders on other hosts can meet through it (SPEC §5).",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="zenoh endpoint to listen on, repeatable (default tcp/0.0.0.0:7447)",
+    )
+    p.set_defaults(func=cmd_router)
+
+
+def add_sitl_commands(sub) -> None:
+    """Register `plant`, `controller`, `up` and `router` on the `quadctl` subparsers."""
+    _add_plant(sub)
+    _add_controller(sub)
+    _add_up(sub)
+    _add_router(sub)

@@ -1,0 +1,185 @@
+"""`quadctl up`: plant and controller as two processes on loopback, one scenario flown.
+
+The plant starts first; once its UDP port is bound the controller is started against it.
+Both inherit stderr (progress, notices, their summaries); the controller's metrics come
+back as JSON on its stdout. Every process started here is stopped before returning, on
+Ctrl-C and SIGTERM too: SIGINT first (each daemon stops cleanly within a second), then
+SIGKILL after `STOP_TIMEOUT_S`.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from quadctl.cli import UsageError, emit_metrics
+
+PLANT_PORT = 4560
+START_TIMEOUT_S = 10.0
+STOP_TIMEOUT_S = 3.0
+POLL_S = 0.05
+TLOG_FILE = "flight.tlog"
+
+
+def _udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host, port))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            return False
+        raise
+    finally:
+        probe.close()
+    return True
+
+
+def free_udp_port(preferred: int, host: str = "127.0.0.1") -> int:
+    """`preferred` if nobody has bound it, else a port the kernel hands out."""
+    if _udp_port_free(preferred, host):
+        return preferred
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def default_run_dir() -> Path:
+    return Path("runs") / datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+class _Terminated(Exception):
+    """SIGTERM, turned into an exception so the same cleanup runs as for Ctrl-C."""
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + STOP_TIMEOUT_S
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _wait_bound(port: int, plant: subprocess.Popen) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while _udp_port_free(port):
+        if plant.poll() is not None:
+            raise UsageError(f"the plant exited with status {plant.returncode} before listening")
+        if time.monotonic() > deadline:
+            raise UsageError(f"the plant did not bind udp port {port} in {START_TIMEOUT_S:g} s")
+        time.sleep(0.01)
+
+
+def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
+    base = [sys.executable, "-m", "quadctl.cli"]
+    common = ["--scenario", str(args.scenario)]
+    if args.vehicle_file:
+        common += ["--vehicle-file", args.vehicle_file]
+    if args.rate:
+        common += ["--rate", repr(args.rate)]
+    duration = ["--duration", repr(args.duration)]
+    plant = [
+        *base,
+        "plant",
+        "--listen",
+        f"udpin:127.0.0.1:{port}",
+        "--seed",
+        str(args.seed),
+        "--state-message",
+        args.state_message,
+        "--substeps",
+        str(args.substeps),
+        *common,
+        *duration,
+    ]
+    controller = [
+        *base,
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        args.gcs,
+        "--trajectory",
+        args.trajectory,
+        "--gains",
+        args.gains,
+        "--tlog",
+        str(out / TLOG_FILE),
+        "--out",
+        str(out),
+        "--json",
+        *common,
+        *duration,
+    ]
+    if args.realtime:
+        plant += ["--realtime", "--speed-factor", repr(args.speed_factor or 1.0)]
+        controller += ["--realtime"]
+    return plant, controller
+
+
+def fly_up(args) -> int:
+    """Run the flight of `args` (see `quadctl up --help`); the exit status."""
+    out = Path(args.out) if args.out else default_run_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_udp_port(PLANT_PORT)
+    plant_cmd, controller_cmd = _commands(args, port, out)
+    procs: list[subprocess.Popen] = []
+    interrupted = False
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL)
+        procs.append(plant)
+        _wait_bound(port, plant)
+        controller = subprocess.Popen(
+            controller_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True
+        )
+        procs.append(controller)
+        while controller.poll() is None:
+            if plant.poll() is not None and plant.returncode != 0:
+                raise UsageError(f"the plant failed with status {plant.returncode}")
+            time.sleep(POLL_S)
+    except (KeyboardInterrupt, _Terminated):
+        interrupted = True
+        print("up: interrupted, stopping the plant and the controller", file=sys.stderr)
+    finally:
+        _stop(procs)
+        signal.signal(signal.SIGTERM, previous)
+    stdout = procs[1].stdout.read() if len(procs) > 1 and procs[1].stdout else ""
+    statuses = [p.returncode for p in procs]
+    metrics = json.loads(stdout) if stdout.strip() else None
+    if metrics is None:
+        print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
+        return 130 if interrupted else 1
+    from quadctl.report import draw_report
+
+    plots = draw_report(out)
+    print(
+        f"up: record, {TLOG_FILE} and {len(plots)} plots written to {out}",
+        file=sys.stderr,
+    )
+    mode = f"real time x{args.speed_factor or 1.0:g}" if args.realtime else "lockstep"
+    header = (
+        f"scenario {args.scenario}, seed {args.seed}, gains {args.gains}, "
+        f"{args.duration:g} s over MAVLink ({mode}), trajectory {args.trajectory}"
+    )
+    if interrupted:
+        header += " — interrupted"
+    emit_metrics(metrics, args.json, header)
+    if interrupted:
+        return 130
+    return 0 if all(s == 0 for s in statuses) else 1

@@ -1,0 +1,535 @@
+"""SITL integration: the real `quadctl plant` / `controller` / `up` processes on loopback.
+
+Every process is started by the `daemons` fixture and stopped (SIGKILL at worst) when the
+test ends; ports are picked free by binding port 0; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from bridge import mavlink as wire
+from bridge.frames import LocalTangentPlane
+from quadctl.params import load_gains, load_vehicle
+from quadctl.record import load
+from quadctl.simulate import RunSettings, fly_offline
+from quadctl.state import VehicleState
+
+CLI = [sys.executable, "-m", "quadctl.cli"]
+STOP_BOUND_S = 1.5  # SPEC: a clean stop within 1 s; the bound leaves room for a loaded CI
+# Lockstep over MAVLink vs the offline run, scenario 1, 30 s, tuned gains. The controller
+# sees positions in degE7 (one step: 7.5 mm east, 11.1 mm north) and mm, velocities in cm/s,
+# so its record (the measured state) carries up to half a step of quantisation on top of a
+# true tracking error of ~0.3 mm. Measured on this machine: settle time 0.830 vs 0.832 s,
+# peak error after 10 s differs by [4.6, 8.5, 0.8] mm, RMS by [2.0, 3.2, 0.4] mm.
+SETTLE_TOL_S = 0.02
+OVERSHOOT_TOL = 0.005  # fraction of the initial z error
+PEAK_TOL_M = (0.007, 0.012, 0.002)
+RMS_TOL_M = (0.004, 0.005, 0.001)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Daemon:
+    """A quadctl subprocess whose stderr is collected line by line in the background."""
+
+    def __init__(self, *args: str, stdout=subprocess.PIPE):
+        self.args = args
+        self.proc = subprocess.Popen(
+            [*CLI, *args],
+            stdin=subprocess.DEVNULL,
+            stdout=stdout,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, pattern: str, timeout: float = 10.0) -> re.Match:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                m = re.search(pattern, line)
+                if m:
+                    return m
+            if self.proc.poll() is not None:
+                self._reader.join(1.0)
+                for line in self.lines:
+                    if m := re.search(pattern, line):
+                        return m
+                break
+            time.sleep(0.01)
+        raise AssertionError(f"no line matching {pattern!r} in {self.lines}")
+
+    def finish(self, timeout: float = 60.0) -> tuple[int, str]:
+        """Wait for exit; (status, stdout)."""
+        self.proc.wait(timeout)  # stdout holds at most the metrics: no pipe can fill up
+        out = self.proc.stdout.read() if self.proc.stdout else ""
+        self._reader.join(2.0)
+        return self.proc.returncode, out
+
+    def stop(self, sig: int) -> float:
+        """Send `sig`, wait for the exit; the seconds it took."""
+        start = time.monotonic()
+        self.proc.send_signal(sig)
+        self.proc.wait(timeout=10.0)
+        took = time.monotonic() - start
+        self._reader.join(2.0)
+        return took
+
+    def summary(self) -> dict[str, str]:
+        for line in reversed(self.lines):
+            if " summary " in line:
+                return dict(kv.split("=", 1) for kv in line.split(" summary ", 1)[1].split())
+        raise AssertionError(f"no summary line in {self.lines}")
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5.0)
+
+
+@pytest.fixture
+def daemons():
+    started: list[Daemon] = []
+
+    def start(*args: str, **kw) -> Daemon:
+        d = Daemon(*args, **kw)
+        started.append(d)
+        return d
+
+    yield start
+    for d in started:
+        d.kill()
+
+
+def start_plant(daemons, port: int, *args: str) -> Daemon:
+    plant = daemons("plant", "--listen", f"udpin:127.0.0.1:{port}", *args)
+    plant.wait_line("plant: listening")
+    return plant
+
+
+class Listener:
+    """A plain pymavlink UDP listener (a GCS) on a free port, collecting in the background."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.messages: list = []
+        self._stop = threading.Event()
+        self._mav = mavlink2.MAVLink(None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                continue
+            msgs = self._mav.parse_buffer(data) or []
+            self.messages.extend(msgs)
+
+    def close(self) -> list:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+        return self.messages
+
+
+# --- flights ---------------------------------------------------------------------------------
+
+
+def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
+    port = free_udp_port()
+    gcs = Listener()
+    try:
+        plant = start_plant(daemons, port, "--duration", "30")
+        tlog = tmp_path / "flight.tlog"
+        controller = daemons(
+            "controller",
+            "--plant",
+            f"udpout:127.0.0.1:{port}",
+            "--gcs",
+            f"udpout:127.0.0.1:{gcs.port}",
+            "--trajectory",
+            "helix",
+            "--duration",
+            "30",
+            "--tlog",
+            str(tlog),
+            "--out",
+            str(tmp_path),
+            "--json",
+        )
+        status, out = controller.finish(timeout=120)
+        assert status == 0, controller.lines
+        assert plant.finish(timeout=10)[0] == 0
+    finally:
+        seen = gcs.close()
+    metrics = json.loads(out)
+    offline = fly_offline(load_vehicle(), load_gains(), RunSettings()).metrics
+    wall = metrics["wall_time_s"]
+    print(f"\nlockstep 30 s over MAVLink: {wall:.2f} s wall ({30 / wall:.1f}x real time)")
+    for key in ("settle_time_s", "overshoot_z"):
+        print(f"{key}: MAVLink {metrics[key]:.4f}, offline {offline[key]:.4f}")
+    for key in ("peak_error_m", "rms_error_m"):
+        diff = np.abs(np.array(metrics[key]) - np.array(offline[key]))
+        print(f"{key} difference [x, y, z]: {np.round(diff * 1000, 2).tolist()} mm")
+    assert abs(metrics["settle_time_s"] - offline["settle_time_s"]) <= SETTLE_TOL_S
+    assert abs(metrics["overshoot_z"] - offline["overshoot_z"]) <= OVERSHOOT_TOL
+    for key, tol in (("peak_error_m", PEAK_TOL_M), ("rms_error_m", RMS_TOL_M)):
+        diff = np.abs(np.array(metrics[key]) - np.array(offline[key]))
+        assert (diff <= np.array(tol)).all(), (key, diff)
+
+    ps, cs = plant.summary(), controller.summary()
+    assert ps["steps"] == cs["steps"] == cs["states"] == "15000"
+    assert ps["sim_s"] == "30.000"
+    assert ps["unmatched"] == ps["garbage"] == ps["bad_crc"] == "0"
+    assert cs["failsafes"] == cs["invalid"] == "0"
+    assert len(load(tmp_path)["t"]) == 15000
+
+    # The GCS listener saw the vehicle: heartbeat as a quadrotor, and its position.
+    types = {m.get_type() for m in seen}
+    assert {"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"} <= types
+    hb = next(m for m in seen if m.get_type() == "HEARTBEAT")
+    assert hb.type == mavlink2.MAV_TYPE_QUADROTOR
+    assert hb.autopilot == mavlink2.MAV_AUTOPILOT_GENERIC
+    last = [m for m in seen if m.get_type() == "LOCAL_POSITION_NED"][-1]
+    end = fly_offline(load_vehicle(), load_gains(), RunSettings()).recorder.arrays()
+    assert (last.y, last.x, -last.z) == pytest.approx(end["position"][-1], abs=0.05)
+
+    # The tlog parses with pymavlink: every state and every command of the flight.
+    log = mavutil.mavlink_connection(str(tlog))
+    counts: dict[str, int] = {}
+    while (m := log.recv_msg()) is not None:
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert counts["HIL_STATE"] == counts["HIL_ACTUATOR_CONTROLS"] == 15000
+    assert counts["GLOBAL_POSITION_INT"] >= 700
+    assert "BAD_DATA" not in counts
+
+
+def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
+    port = free_udp_port()
+    plant = start_plant(
+        daemons, port, "--realtime", "--duration", "3", "--speed-factor", "1", "--scenario", "3"
+    )
+    tlog = tmp_path / "rt.tlog"
+    controller = daemons(
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--realtime",
+        "--duration",
+        "3",
+        "--out",
+        str(tmp_path),
+        "--tlog",
+        str(tlog),
+        "--json",
+    )
+    start = time.monotonic()
+    status, out = controller.finish(timeout=30)
+    wall = time.monotonic() - start
+    assert status == 0, controller.lines
+    assert plant.finish(timeout=10)[0] == 0
+    assert 2.9 < wall < 6.0  # real time: 3 s of flight take 3 s
+    rec = load(tmp_path)
+    err = np.linalg.norm(rec["position_d"] - rec["position"], axis=1)
+    print(f"\nreal-time hover: max position error {err.max() * 1000:.1f} mm")
+    print(plant.summary())
+    assert err.max() < 0.1
+    summary = plant.summary()
+    assert summary["motors_off"] == "0"
+    assert int(summary["steps"]) == 1500
+    assert json.loads(out)["realtime_factor"] == pytest.approx(1.0, abs=0.05)
+
+    # mavlogdump.py, pymavlink's own log reader, reads the tlog.
+    dump = shutil.which("mavlogdump.py")
+    if dump is None:
+        pytest.skip("mavlogdump.py is not on PATH")
+    res = subprocess.run(
+        [sys.executable, dump, "--types", "HIL_ACTUATOR_CONTROLS", str(tlog)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.count("HIL_ACTUATOR_CONTROLS") == 1500
+
+
+def test_quaternion_state_message_flies(daemons, tmp_path):
+    port = free_udp_port()
+    plant = start_plant(daemons, port, "--state-message", "quaternion", "--duration", "2")
+    controller = daemons(
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--trajectory",
+        "helix",
+        "--duration",
+        "2",
+        "--json",
+    )
+    status, out = controller.finish(timeout=60)
+    assert status == 0, controller.lines
+    assert plant.finish(timeout=10)[0] == 0
+    assert "HIL_STATE_QUATERNION" in plant.lines[0]
+    offline = fly_offline(load_vehicle(), load_gains(), RunSettings(duration=2.0)).metrics
+    assert json.loads(out)["settle_time_s"] == pytest.approx(offline["settle_time_s"], abs=0.02)
+
+
+# --- faults ----------------------------------------------------------------------------------
+
+
+def test_garbage_and_bad_crc_are_counted_and_ignored(daemons):
+    port = free_udp_port()
+    plant = start_plant(daemons, port, "--duration", "40")
+    controller = daemons(
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--trajectory",
+        "hover",
+        "--duration",
+        "40",
+    )
+    m = plant.wait_line(r"plant: controller at 127\.0\.0\.1:(\d+)")
+    controller_port = int(m.group(1))
+    mav = wire.new_mavlink(7, 7)
+    good_cmd = wire.encode_actuator_controls(mav, 1, (500.0,) * 4, 1100.0, True, True)
+    state = VehicleState(0.5, (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+    good_state = wire.encode_hil_state(mav, LocalTangentPlane(), state, (0, 0, 0))
+    faults = [b"\x00garbage\xff" * 3, os.urandom(7).replace(b"\xfd", b"x").replace(b"\xfe", b"y")]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for target, frame in ((port, good_cmd), (controller_port, good_state)):
+            bad = bytearray(frame)
+            bad[-2] ^= 0x5A  # wrong CRC
+            for data in (*faults, frame[:25], bytes(bad), bytes(bad)):
+                s.sendto(data, ("127.0.0.1", target))
+    assert controller.finish(timeout=120)[0] == 0, controller.lines
+    assert plant.finish(timeout=10)[0] == 0
+    ps, cs = plant.summary(), controller.summary()
+    print("\n" + "\n".join((plant.lines[-1], controller.lines[-1])))
+    for s in (ps, cs):
+        assert (s["garbage"], s["bad_crc"]) == ("3", "2")
+    assert ps["steps"] == cs["steps"] == "20000"  # the flight went on to the end
+
+
+def test_controller_failsafe_without_states(daemons):
+    """A fake plant: states answered, 300 ms of silence (failsafe), then states again."""
+    ltp = LocalTangentPlane()
+    mav = wire.new_mavlink(1, 25)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(5.0)
+        controller = daemons(
+            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
+        )
+        _, address = s.recvfrom(4096)  # its heartbeat starts the exchange
+        decoder = wire.Decoder(wire.new_mavlink(1, 25))
+
+        def exchange(k: int) -> tuple:
+            state = VehicleState(k * 0.002, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+            s.sendto(wire.encode_hil_state(mav, ltp, state, (0, 0, 9.8)), address)
+            while True:
+                for kind, v, _ in decoder.feed(s.recv(4096)):
+                    if kind is wire.HIL_ACTUATOR_CONTROLS:
+                        return v
+
+        for k in range(20):
+            assert exchange(k)[0] == wire.sim_time_usec(k * 0.002)
+        s.settimeout(0.3)
+        commands = []
+        try:
+            while True:
+                commands += [
+                    v for kind, v, _ in decoder.feed(s.recv(4096)) if kind is not wire.HEARTBEAT
+                ]
+        except TimeoutError:
+            pass
+        assert commands == []  # silence from the plant: no commands either
+        controller.wait_line(r"failsafe: no state for 100 ms", timeout=2.0)
+        s.settimeout(5.0)
+        v = exchange(20)  # the states come back: so do the commands
+        assert v[0] == wire.sim_time_usec(0.04)
+        assert v[18] & wire.ARMED
+        controller.wait_line("states are back")
+        took = controller.stop(signal.SIGTERM)
+    assert took < STOP_BOUND_S
+    summary = controller.summary()
+    assert summary["failsafes"] == "1"
+    assert summary["states"] == "21"
+
+
+def test_repeated_state_is_answered_again_without_a_new_step(daemons):
+    ltp = LocalTangentPlane()
+    mav = wire.new_mavlink(1, 25)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(5.0)
+        controller = daemons(
+            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
+        )
+        _, address = s.recvfrom(4096)
+        frame = wire.encode_hil_state(
+            mav, ltp, VehicleState(0.0, (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0)), (0, 0, 0)
+        )
+        decoder = wire.Decoder(wire.new_mavlink(1, 25))
+
+        def answer() -> bytes:
+            s.sendto(frame, address)
+            while True:
+                for kind, _, f in decoder.feed(s.recv(4096)):
+                    if kind is wire.HIL_ACTUATOR_CONTROLS:
+                        return f
+
+        answers = [answer(), answer()]
+        controller.stop(signal.SIGINT)
+    assert answers[0] == answers[1]  # the same command, byte for byte
+    summary = controller.summary()
+    assert (summary["steps"], summary["repeats"]) == ("1", "1")
+
+
+def test_plant_without_controller_waits_and_says_so(daemons):
+    port = free_udp_port()
+    plant = start_plant(daemons, port)
+    time.sleep(2.3)
+    waiting = [line for line in plant.lines if "waiting for a controller" in line]
+    assert 2 <= len(waiting) <= 3, plant.lines
+    took = plant.stop(signal.SIGINT)
+    assert took < STOP_BOUND_S
+    assert plant.summary()["steps"] == "0"
+
+
+def test_port_already_in_use_is_one_error_line(daemons):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as holder:
+        holder.bind(("127.0.0.1", 0))
+        port = holder.getsockname()[1]
+        plant = daemons("plant", "--listen", f"udpin:127.0.0.1:{port}")
+        status, _ = plant.finish(timeout=30)
+    assert status == 2
+    assert plant.lines == [
+        f"quadctl: error: udpin:127.0.0.1:{port}: UDP port {port} is already in use"
+    ]
+
+
+def test_second_plant_on_the_same_port_is_refused(daemons):
+    port = free_udp_port()
+    start_plant(daemons, port)
+    second = daemons("plant", "--instance", "0", "--listen", f"udpin:127.0.0.1:{port}")
+    assert second.finish(timeout=30)[0] == 2
+    assert len(second.lines) == 1 and "already in use" in second.lines[0]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signals_stop_both_daemons_mid_flight(daemons, sig):
+    port = free_udp_port()
+    plant = start_plant(daemons, port, "--realtime")
+    controller = daemons(
+        "controller", "--plant", f"udpout:127.0.0.1:{port}", "--gcs", "none", "--realtime"
+    )
+    plant.wait_line("plant: controller at")
+    time.sleep(0.5)
+    took_controller = controller.stop(sig)
+    took_plant = plant.stop(sig)
+    print(f"\n{sig.name}: controller stopped in {took_controller:.3f} s, plant {took_plant:.3f} s")
+    assert took_controller < STOP_BOUND_S
+    assert took_plant < STOP_BOUND_S
+    assert controller.proc.returncode == 0 and plant.proc.returncode == 0
+    assert int(controller.summary()["steps"]) > 100
+    assert int(plant.summary()["steps"]) > 100
+
+
+# --- up --------------------------------------------------------------------------------------
+
+
+def _hold_default_port():
+    """Bind 4560 if it is free, so `up` has to pick another port."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with contextlib.suppress(OSError):  # taken already: all the better
+        s.bind(("127.0.0.1", 4560))
+    return s
+
+
+def test_up_flies_and_writes_everything(tmp_path):
+    out = tmp_path / "run"
+    with _hold_default_port():
+        res = subprocess.run(
+            [*CLI, "up", "--duration", "12", "--out", str(out), "--json", "--gcs", "none"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads(res.stdout)
+    assert metrics["settle_time_s"] < 1.0
+    assert max(metrics["peak_error_m"]) < 0.05
+    for name in ("record.npz", "flight.tlog", "path3d.png"):
+        assert (out / name).is_file()
+    assert "plant: summary" in res.stderr and "controller: summary" in res.stderr
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:  # field 4: the parent's pid
+                found.append(int(entry.name))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to find the children")
+def test_up_stops_everything_on_ctrl_c(tmp_path):
+    out = tmp_path / "interrupted"
+    up = Daemon("up", "--duration", "100000", "--out", str(out), "--gcs", "none")
+    try:
+        up.wait_line(r"controller: t = ", timeout=20)  # flying
+        children = _children(up.proc.pid)
+        assert len(children) == 2  # the plant and the controller
+        took = up.stop(signal.SIGINT)
+        status, stdout = up.finish()
+    finally:
+        up.kill()
+    assert took < 5.0
+    assert status == 130
+    assert "interrupted" in stdout  # the metrics of the flight so far
+    assert not any(Path(f"/proc/{pid}").exists() for pid in children)
+    assert (out / "record.npz").is_file()
