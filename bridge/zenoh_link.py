@@ -20,7 +20,8 @@ import zenoh
 from bridge import schemas
 from bridge.schemas import FlightVolume, Keys, SchemaError
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 
 zenoh.init_log_from_env_or("error")
 

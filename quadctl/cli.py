@@ -196,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
     from quadctl.sitl_commands import add_sitl_commands  # here: it imports this module
 
     add_sitl_commands(sub)
+    from quadctl.client import add_client_parsers
+
+    add_client_parsers(sub)
     return parser
 
 
@@ -215,11 +218,3 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("quadctl: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    # Run the imported module's main, not this __main__ copy: modules that import
-    # quadctl.cli (the SITL commands) raise *its* UsageError, which main must catch.
-    from quadctl.cli import main as _main
-
-    sys.exit(_main())

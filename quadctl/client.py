@@ -166,20 +166,25 @@ def add_client_parsers(sub) -> None:
         description="Send a command to a running controller and wait for its "
         "acknowledgement: exit 0 taken, 1 refused, 2 no answer.",
     )
-    add_zenoh_options(p, "client")
-    p.add_argument(
+    kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=type(p))
+    kinds.required = True
+    common = argparse.ArgumentParser(add_help=False)
+    add_zenoh_options(common, "client")
+    common.add_argument(
         "--timeout",
         type=float,
         default=5.0,
         metavar="S",
         help="seconds to wait for the acknowledgement (default 5)",
     )
-    kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=type(p))
-    kinds.required = True
-    sp = kinds.add_parser("setpoint", help="fly to X Y Z (ENU, m) and hold")
+
+    def add_kind(name: str, text: str) -> argparse.ArgumentParser:
+        return kinds.add_parser(name, help=text, description=text, parents=[common])
+
+    sp = add_kind("setpoint", "fly to X Y Z (ENU, m) and hold")
     sp.add_argument("position", type=float, nargs=3, metavar=("X", "Y", "Z"))
     sp.add_argument("--yaw", type=float, default=0.0, help="rad, ENU (default 0)")
-    wp = kinds.add_parser("waypoints", help="fly through waypoints, smoothly")
+    wp = add_kind("waypoints", "fly through waypoints on a smooth (C2) trajectory")
     wp.add_argument(
         "file",
         nargs="?",
@@ -196,7 +201,7 @@ def add_client_parsers(sub) -> None:
     )
     wp.add_argument("--speed", type=float, default=1.0, help="cruise speed, m/s (default 1)")
     wp.add_argument("--yaw", type=float, default=0.0, help="yaw at every --point (default 0)")
-    tp = kinds.add_parser("trajectory", help="a named trajectory: helix | hover")
+    tp = add_kind("trajectory", "a named trajectory: helix | hover")
     tp.add_argument("name", choices=schemas.TRAJECTORY_TYPES)
     tp.add_argument(
         "--position",

@@ -14,6 +14,10 @@ telemetry follow, while the plant integrates.
   law is re-initialised at the new state.
 - States stamped earlier than the last one mean a restarted plant: a new flight begins.
 - Bad input (garbage, bad CRC, non-finite values) is counted and ignored.
+- Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
+  threads and flown through the FlightComputer's ReferenceManager; the state is published
+  at `STATE_HZ` of wall-clock time, status events as they happen, and the liveliness token
+  is held while the daemon runs.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from bridge import mavlink as wire
+from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
+from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
 from quadctl.flight import FlightComputer
 from quadctl.metrics import flight_metrics
@@ -38,6 +44,8 @@ FAILSAFE_S = 0.1  # wall-clock seconds without a state
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 HEARTBEAT_S = 1.0
 TELEMETRY_HZ = 25.0
+STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
 
@@ -49,6 +57,8 @@ class ControllerSettings:
     lockstep: bool = True  # the HIL_ACTUATOR_CONTROLS flag
     home: Home = DEFAULT_HOME
     system: int = 1
+    vehicle_name: str = schemas.DEFAULT_VEHICLE
+    volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
 
 
 class ControllerDaemon:
@@ -63,15 +73,19 @@ class ControllerDaemon:
         gcs: Link | None = None,
         tlog: TlogWriter | None = None,
         progress: Callable[[float, float], None] | None = None,
+        zenoh_session=None,
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
-        self.fc = FlightComputer(vehicle, gains, settings.trajectory)
+        self.fc = self._new_flight(vehicle, gains)
+        self.zenoh_session = zenoh_session
+        self.zenoh: ControllerLink | None = None
+        self._next_state_pub = 0.0
         self.dt = self.fc.dt
         self.omega_max = vehicle.motors.omega_max
         self.ltp = LocalTangentPlane(settings.home)
         self.mav = wire.new_mavlink(settings.system, COMPONENT)
         self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
-        self.recorder = Recorder()
+        self.recorder = self._new_recorder()
         self.progress = progress
         self._dt_us = wire.sim_time_usec(self.dt)
         self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
@@ -99,6 +113,42 @@ class ControllerDaemon:
             wire.HIL_STATE: wire.state_from_hil_state,
             wire.HIL_STATE_QUATERNION: wire.state_from_hil_state_quaternion,
         }
+
+    def _new_recorder(self) -> Recorder:
+        if self.cfg.duration is not None:
+            return Recorder()
+        return Recorder(max_rows=round(OPEN_ENDED_RECORD_S / self.dt))
+
+    def _new_flight(self, vehicle: VehicleParams, gains: Gains) -> FlightComputer:
+        cfg = self.cfg
+        return FlightComputer(vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep)
+
+    def _on_command(self, kind: str, cmd, done) -> None:
+        self.fc.submit(kind, cmd, done)  # zenoh thread; the flight may be replaced meanwhile
+
+    def _publish(self, state: VehicleState, out: ControlOutput, now: float) -> None:
+        link = self.zenoh
+        events = self.fc.references.events if self.fc.references is not None else None
+        while events:
+            event = events.popleft()
+            link.publish_status(event.pop("event"), **event)
+        if now < self._next_state_pub:
+            return
+        self._next_state_pub = now + 1.0 / STATE_HZ
+        ref = self.fc.reference
+        p, pd = state.position, ref.position
+        link.publish_state(
+            schemas.encode_state(
+                state.t,
+                p,
+                state.velocity,
+                state.attitude,
+                pd,
+                (pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]),
+                self.fc.mode,
+                out.omega,
+            )
+        )
 
     # --- messages -----------------------------------------------------------------------------
 
@@ -143,6 +193,8 @@ class ControllerDaemon:
         # --- off the critical path: the plant is integrating now
         self._last_us, self._last_frame, self._last_state_wall = t_us, command, now
         self._after_step(frame, state, out, command)
+        if self.zenoh is not None:
+            self._publish(state, out, now)
 
     def _after_step(
         self, received: bytes, state: VehicleState, out: ControlOutput, sent: bytes
@@ -188,8 +240,9 @@ class ControllerDaemon:
             file=sys.stderr,
             flush=True,
         )
-        self.fc = FlightComputer(self.fc.vehicle, self.fc.gains, self.cfg.trajectory)
-        self.recorder = Recorder()
+        old, self.fc = self.fc, self._new_flight(self.fc.vehicle, self.fc.gains)
+        old.close()
+        self.recorder = self._new_recorder()
         self.steps = 0
 
     def _enter_failsafe(self, now: float) -> None:
@@ -202,6 +255,10 @@ class ControllerDaemon:
             flush=True,
         )
         self._heartbeat(now, force=True)
+        if self.zenoh is not None:
+            self.zenoh.publish_status(
+                "failsafe", reason="no state from the plant", t=self._last_us / 1e6
+            )
 
     def _leave_failsafe(self, state: VehicleState, now: float) -> None:
         self.failsafe = False
@@ -244,6 +301,13 @@ class ControllerDaemon:
             flush=True,
         )
         try:
+            if self.zenoh_session is not None:
+                self.zenoh = ControllerLink(
+                    self.zenoh_session,
+                    schemas.keys(self.cfg.vehicle_name),
+                    self.cfg.volume,
+                    self._on_command,
+                )
             while not self.stop_requested:
                 data = recv()
                 now = clock()
@@ -257,6 +321,9 @@ class ControllerDaemon:
                     self._enter_failsafe(now)
                 self._heartbeat(now)
         finally:
+            if self.zenoh is not None:
+                self.zenoh.close()
+            self.fc.close()
             for link in (self.plant, self.gcs):
                 if link is not None:
                     link.close()
@@ -294,4 +361,7 @@ class ControllerDaemon:
         }
         if self.tlog is not None:
             fields["tlog_frames"] = self.tlog.frames
+        if self.zenoh is not None:
+            fields["commands_accepted"] = self.zenoh.accepted
+            fields["commands_rejected"] = self.zenoh.rejected
         return "controller: summary " + " ".join(f"{k}={v}" for k, v in fields.items())

@@ -1,11 +1,13 @@
 """The per-step flight record: what every run writes and what metrics and plots read.
 
-One row per control step, appended as a flat tuple (cheap on the hot path), turned into
-named numpy columns at the end and saved as `record.npz`.
+One row per control step, appended to a flat array of doubles (cheap on the hot path,
+8 bytes a value), turned into named numpy columns at the end and saved as `record.npz`.
+An open-ended flight keeps its most recent `max_rows` rows (at least half of them).
 """
 
 from __future__ import annotations
 
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -32,15 +34,21 @@ COLUMNS = {
 }
 
 
+WIDTH = sum(COLUMNS.values())
+
+
 class Recorder:
-    def __init__(self) -> None:
-        self._rows: list[tuple] = []
+    def __init__(self, max_rows: int | None = None) -> None:
+        self._data = array("d")
+        self._cap = None if max_rows is None else max_rows * WIDTH
+        self.dropped = 0  # rows let go by the cap
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._data) // WIDTH
 
     def append(self, state: VehicleState, ref: Reference, out: ControlOutput) -> None:
-        self._rows.append(
+        data = self._data
+        data.extend(
             (
                 state.t,
                 *state.position,
@@ -56,10 +64,13 @@ class Recorder:
                 float(out.saturated),
             )
         )
+        if self._cap is not None and len(data) > self._cap:
+            keep = (self._cap // WIDTH // 2) * WIDTH
+            self.dropped += (len(data) - keep) // WIDTH
+            del data[: len(data) - keep]
 
     def arrays(self) -> dict[str, np.ndarray]:
-        width = sum(COLUMNS.values())
-        table = np.array(self._rows, dtype=float).reshape(-1, width)
+        table = np.frombuffer(self._data, dtype=float).reshape(-1, WIDTH).copy()
         out, i = {}, 0
         for name, n in COLUMNS.items():
             out[name] = table[:, i] if n == 1 else table[:, i : i + n]

@@ -132,6 +132,61 @@ def _add_substeps(p: argparse.ArgumentParser) -> None:
     )
 
 
+def flight_volume(text: str):
+    """`XMAX,YMAX,ZMIN,ZMAX` in metres -> bridge.schemas.FlightVolume."""
+    from bridge.schemas import FlightVolume
+
+    try:
+        return FlightVolume(*(float(p) for p in text.split(",")))
+    except (TypeError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(
+            f"expected XMAX,YMAX,ZMIN,ZMAX with 0 < XMAX, 0 < YMAX, ZMIN < ZMAX: {exc}"
+        ) from None
+
+
+def _add_zenoh(p: argparse.ArgumentParser) -> None:
+    """The controller's zenoh side (SPEC §5); `up` passes the same options through."""
+    p.add_argument(
+        "--vehicle",
+        default="uav1",
+        metavar="NAME",
+        help="vehicle name of the zenoh keys quadctl/NAME/... (default uav1)",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE.json5",
+        help="zenoh configuration replacing the default session (router mode, TLS, ACL)",
+    )
+    p.add_argument(
+        "--zenoh-endpoint",
+        metavar="ENDPOINT",
+        help="without --zenoh-config: listen here (default tcp/127.0.0.1:7447 + instance)",
+    )
+    p.add_argument(
+        "--flight-volume",
+        type=flight_volume,
+        metavar="XMAX,YMAX,ZMIN,ZMAX",
+        help="commands outside |x| <= XMAX, |y| <= YMAX, ZMIN <= z <= ZMAX are refused "
+        "(default 100,100,0,100)",
+    )
+
+
+def _vehicle_name(text: str) -> str:
+    from bridge.schemas import keys
+
+    try:
+        keys(text)
+    except ValueError as exc:
+        raise UsageError(f"--vehicle: {exc}") from None
+    return text
+
+
+def zenoh_endpoint(args) -> str:
+    from bridge.zenoh_link import DEFAULT_PORT
+
+    return args.zenoh_endpoint or f"tcp/127.0.0.1:{DEFAULT_PORT + getattr(args, 'instance', 0)}"
+
+
 def _speed_factor(args) -> float:
     if args.speed_factor is not None and not args.realtime:
         raise UsageError("--speed-factor needs --realtime")
@@ -243,12 +298,17 @@ def cmd_controller(args) -> int:
     vehicle, gains = load_flight_params(args)
     if args.rate is not None:
         gains = dataclasses.replace(gains, control_rate=args.rate)
+    from bridge.schemas import DEFAULT_VOLUME
+    from bridge.zenoh_link import ZenohConfigError, make_config, open_session
+
     settings = ControllerSettings(
         trajectory=args.trajectory,
         duration=args.duration,
         lockstep=not args.realtime,
         home=_home(args),
         system=1 + args.instance,
+        vehicle_name=_vehicle_name(args.vehicle),
+        volume=args.flight_volume or DEFAULT_VOLUME,
     )
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
     links = []
@@ -265,12 +325,35 @@ def cmd_controller(args) -> int:
         for link in links:
             link.close()
         raise UsageError(str(exc)) from None
-    progress = progress_printer("controller") if args.duration else None
-    daemon = ControllerDaemon(vehicle, gains, settings, plant, gcs, tlog, progress)
+    session = None
     try:
-        status = daemon.run()
+        if not args.no_zenoh:
+            endpoint = None if args.zenoh_config else zenoh_endpoint(args)
+            session = open_session(make_config(args.zenoh_config, listen=endpoint))
+            where = args.zenoh_config or endpoint
+            print(
+                f"controller: zenoh on {where}, keys quadctl/{args.vehicle}/*",
+                file=sys.stderr,
+                flush=True,
+            )
+    except ZenohConfigError as exc:
+        for link in links:
+            link.close()
+        if tlog is not None:
+            tlog.close()
+        raise UsageError(str(exc)) from None
+    progress = progress_printer("controller") if args.duration else None
+    try:
+        daemon = ControllerDaemon(
+            vehicle, gains, settings, plant, gcs, tlog, progress, zenoh_session=session
+        )
+        try:
+            status = daemon.run()
+        finally:
+            _finish_controller(daemon, args, gains)
     finally:
-        _finish_controller(daemon, args, gains)
+        if session is not None:
+            session.close()
     return status
 
 
@@ -350,6 +433,10 @@ def _add_controller(sub) -> None:
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
     )
     _add_home(p)
+    _add_zenoh(p)
+    p.add_argument(
+        "--no-zenoh", action="store_true", help="MAVLink only: no zenoh session, no commands"
+    )
     p.set_defaults(func=cmd_controller)
 
 
@@ -360,7 +447,12 @@ def cmd_up(args) -> int:
     from quadctl.up import fly_up
 
     _speed_factor(args)
+    _vehicle_name(args.vehicle)
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
+    if args.duration is None and args.trajectory == "helix":
+        args.duration = 30.0
+    if args.lockstep and args.realtime:
+        raise UsageError("--lockstep and --realtime exclude each other")
     return fly_up(args)
 
 
@@ -377,9 +469,9 @@ def _add_up(sub) -> None:
     p.add_argument(
         "--duration",
         type=positive_float,
-        default=30.0,
         metavar="S",
-        help="simulated seconds (default 30, as in the paper)",
+        help="simulated seconds (default: 30, as in the paper, for the helix; until Ctrl-C "
+        "for hover)",
     )
     _add_gains(p)
     _add_vehicle_file(p)
@@ -387,7 +479,8 @@ def _add_up(sub) -> None:
         "--trajectory",
         choices=TRAJECTORY_CHOICES,
         default="helix",
-        help="what to fly: the paper's helix (default) or hover at the start",
+        help="what to fly: the paper's helix (default) or hover at the start, taking "
+        "commands from `quadctl send` until stopped",
     )
     _add_rate(p, "500 Hz")
     _add_realtime(p)
@@ -411,6 +504,12 @@ def _add_up(sub) -> None:
     )
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+    )
+    _add_zenoh(p)
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="keep lockstep in an open-ended run (hover without --duration runs in real time)",
     )
     p.set_defaults(func=cmd_up)
 

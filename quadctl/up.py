@@ -28,8 +28,8 @@ POLL_S = 0.05
 TLOG_FILE = "flight.tlog"
 
 
-def _udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+def _udp_port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
+    probe = socket.socket(socket.AF_INET, kind)
     try:
         probe.bind((host, port))
     except OSError as exc:
@@ -41,11 +41,12 @@ def _udp_port_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
-def free_udp_port(preferred: int, host: str = "127.0.0.1") -> int:
-    """`preferred` if nobody has bound it, else a port the kernel hands out."""
-    if _udp_port_free(preferred, host):
+def free_udp_port(preferred: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> int:
+    """`preferred` if nobody has bound it, else a port the kernel hands out (UDP, or TCP
+    with kind=SOCK_STREAM)."""
+    if _udp_port_free(preferred, host, kind):
         return preferred
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
 
@@ -85,14 +86,36 @@ def _wait_bound(port: int, plant: subprocess.Popen) -> None:
         time.sleep(0.01)
 
 
+def _zenoh_options(args) -> list[str]:
+    """The controller's zenoh options: the user's config, or a free loopback endpoint."""
+    options = ["--vehicle", args.vehicle]
+    if args.flight_volume is not None:
+        v = args.flight_volume
+        options += ["--flight-volume", f"{v.x_max!r},{v.y_max!r},{v.z_min!r},{v.z_max!r}"]
+    if args.zenoh_config:
+        return [*options, "--zenoh-config", args.zenoh_config]
+    endpoint = args.zenoh_endpoint
+    if endpoint is None:
+        from bridge.zenoh_link import DEFAULT_PORT
+
+        port = free_udp_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)
+        endpoint = f"tcp/127.0.0.1:{port}"
+        if port != DEFAULT_PORT:
+            print(
+                f"up: {DEFAULT_PORT} is taken; send commands with --zenoh-endpoint {endpoint}",
+                file=sys.stderr,
+            )
+    return [*options, "--zenoh-endpoint", endpoint]
+
+
 def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
-    base = [sys.executable, "-m", "quadctl.cli"]
+    base = [sys.executable, "-m", "quadctl"]
     common = ["--scenario", str(args.scenario)]
     if args.vehicle_file:
         common += ["--vehicle-file", args.vehicle_file]
     if args.rate:
         common += ["--rate", repr(args.rate)]
-    duration = ["--duration", repr(args.duration)]
+    duration = [] if args.duration is None else ["--duration", repr(args.duration)]
     plant = [
         *base,
         "plant",
@@ -125,11 +148,18 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         "--json",
         *common,
         *duration,
+        *_zenoh_options(args),
     ]
-    if args.realtime:
+    if realtime(args):
         plant += ["--realtime", "--speed-factor", repr(args.speed_factor or 1.0)]
         controller += ["--realtime"]
     return plant, controller
+
+
+def realtime(args) -> bool:
+    """Real time when asked, and for open-ended runs (hover until stopped, for flying from
+    another shell) unless --lockstep is given."""
+    return args.realtime or (args.duration is None and not args.lockstep)
 
 
 def fly_up(args) -> int:
@@ -172,10 +202,11 @@ def fly_up(args) -> int:
         f"up: record, {TLOG_FILE} and {len(plots)} plots written to {out}",
         file=sys.stderr,
     )
-    mode = f"real time x{args.speed_factor or 1.0:g}" if args.realtime else "lockstep"
+    mode = f"real time x{args.speed_factor or 1.0:g}" if realtime(args) else "lockstep"
+    flown = "until stopped" if args.duration is None else f"{args.duration:g} s"
     header = (
         f"scenario {args.scenario}, seed {args.seed}, gains {args.gains}, "
-        f"{args.duration:g} s over MAVLink ({mode}), trajectory {args.trajectory}"
+        f"{flown} over MAVLink ({mode}), trajectory {args.trajectory}"
     )
     if interrupted:
         header += " — interrupted"

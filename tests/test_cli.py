@@ -13,7 +13,7 @@ from quadctl.metrics import METRIC_KEYS
 
 def quadctl(*args, timeout=120):
     return subprocess.run(
-        [sys.executable, "-m", "quadctl.cli", *args],
+        [sys.executable, "-m", "quadctl", *args],
         capture_output=True,
         text=True,
         timeout=timeout,

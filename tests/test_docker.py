@@ -67,7 +67,7 @@ def test_router_relays_between_clients_and_stops_on_sigint():
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     router = subprocess.Popen(
-        [sys.executable, "-m", "quadctl.cli", "router", "--listen", endpoint],
+        [sys.executable, "-m", "quadctl", "router", "--listen", endpoint],
         stderr=subprocess.PIPE,
         text=True,
     )

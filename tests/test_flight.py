@@ -8,13 +8,13 @@ import threading
 
 import pytest
 
+from bridge.schemas import SetpointCommand
 from plant.daemon import specific_force
 from plant.dynamics import Quadrotor
-from quadctl.flight import Blend, FlightComputer
+from quadctl.flight import FlightComputer
 from quadctl.params import load_gains, load_vehicle
 from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import VehicleState
-from quadctl.trajectory import Helix, Hover
 
 VEHICLE = load_vehicle()
 GAINS = load_gains()
@@ -27,7 +27,7 @@ def at(t, position=(0.0, 0.0, 0.0), yaw=0.0):
 def test_hover_holds_the_first_state():
     fc = FlightComputer(VEHICLE, GAINS, "hover")
     fc.step(at(3.0, (1.0, 2.0, 3.0), yaw=0.4))
-    assert fc.trajectory.position == (1.0, 2.0, 3.0)
+    assert fc.references.active.position == (1.0, 2.0, 3.0)
     assert fc.reference.yaw == pytest.approx(0.4)
     assert fc.t == 3.0
 
@@ -35,7 +35,7 @@ def test_hover_holds_the_first_state():
 def test_helix_starts_at_the_first_state_time():
     fc = FlightComputer(VEHICLE, GAINS, "helix")
     fc.step(at(7.5))
-    assert fc.trajectory.t0 == 7.5
+    assert fc.references.active.t0 == 7.5
     assert fc.reference.position == pytest.approx((1.0, 0.0, 1.0))
 
 
@@ -52,62 +52,45 @@ def test_flight_computer_reproduces_the_offline_loop():
     assert omegas == [tuple(row) for row in offline["omega"].tolist()]
 
 
-def test_set_trajectory_that_continues_takes_over_directly():
-    fc = FlightComputer(VEHICLE, GAINS, "hover")
-    fc.step(at(0.0, (1.0, 1.0, 1.0)))
-    same = Hover((1.0, 1.0, 1.0))
-    fc.set_trajectory(same)
-    fc.step(at(0.002, (1.0, 1.0, 1.0)))
-    assert fc.trajectory is same
+def test_commands_before_the_first_state_are_refused():
+    fc = FlightComputer(VEHICLE, GAINS, "helix")
+    results = []
+    worker = threading.Thread(
+        target=fc.submit,
+        args=("setpoint", SetpointCommand((0.0, 0.0, 5.0)), lambda *r: results.append(r)),
+    )
+    worker.start()
+    worker.join()
+    assert results == [(False, "not flying yet: no state from the plant")]
+    fc.step(at(0.0))
+    assert fc.mode == "helix"
+    fc.close()
 
 
-def test_set_trajectory_never_jumps_the_reference():
+def test_a_command_in_flight_never_jumps_the_reference():
     fc = FlightComputer(VEHICLE, GAINS, "hover")
     dt = fc.dt
     fc.step(at(0.0, (0.0, 0.0, 2.0)))
     refs = [fc.reference]
-    fc.set_trajectory(Hover((3.0, -4.0, 2.0), yaw=1.0))  # 5 m away
+    done = threading.Event()
+    fc.submit("setpoint", SetpointCommand((3.0, -4.0, 2.0), yaw=1.0), lambda ok, e: done.set())
     t = dt
-    for _ in range(3000):
+    for _ in range(6000):
         fc.step(at(t, (0.0, 0.0, 2.0)))
         refs.append(fc.reference)
         t += dt
-    assert isinstance(fc.trajectory, Blend)
+        if not done.is_set():
+            done.wait(0.0005)
+    assert fc.mode == "setpoint"
     for a, b in itertools.pairwise(refs):
         for i in range(3):
-            assert abs(b.position[i] - a.position[i]) < 3.0 * dt  # speed well under 3 m/s
+            assert abs(b.position[i] - a.position[i]) < 5.0 * dt  # the speed limit is 5 m/s
             assert abs(b.velocity[i] - a.velocity[i]) < 5.0 * dt  # accel under 5 m/s²
         assert abs(b.yaw - a.yaw) < 0.01
     assert refs[-1].position == pytest.approx((3.0, -4.0, 2.0))
     assert refs[-1].velocity == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
     assert refs[-1].yaw == pytest.approx(1.0)
-
-
-def test_blend_derivatives_are_consistent():
-    a, b = Helix(), Hover((2.0, 2.0, 2.0))
-    blend = Blend(a, b, 1.0, 2.0)
-    h = 1e-5
-    for t in (1.3, 2.0, 2.7):
-        r0, r1, rm = blend.sample(t), blend.sample(t + h), blend.sample(t - h)
-        for i in range(3):
-            assert (r1.position[i] - rm.position[i]) / (2 * h) == pytest.approx(
-                r0.velocity[i], abs=1e-5
-            )
-            assert (r1.velocity[i] - rm.velocity[i]) / (2 * h) == pytest.approx(
-                r0.acceleration[i], abs=1e-4
-            )
-    assert blend.sample(0.5) == a.sample(0.5)
-    assert blend.sample(3.5) == b.sample(3.5)
-
-
-def test_set_trajectory_from_another_thread_before_the_first_state():
-    fc = FlightComputer(VEHICLE, GAINS, "helix")
-    target = Hover((0.0, 0.0, 5.0))
-    worker = threading.Thread(target=fc.set_trajectory, args=(target,))
-    worker.start()
-    worker.join()
-    fc.step(at(0.0))
-    assert fc.trajectory is target  # taken as the initial trajectory: nothing to join yet
+    fc.close()
 
 
 def test_specific_force_at_hover_and_tilted():

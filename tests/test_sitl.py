@@ -31,7 +31,7 @@ from quadctl.record import load
 from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import VehicleState
 
-CLI = [sys.executable, "-m", "quadctl.cli"]
+CLI = [sys.executable, "-m", "quadctl"]
 STOP_BOUND_S = 1.5  # SPEC: a clean stop within 1 s; the bound leaves room for a loaded CI
 # Lockstep over MAVLink vs the offline run, scenario 1, 30 s, tuned gains. The controller
 # sees positions in degE7 (one step: 7.5 mm east, 11.1 mm north) and mm, velocities in cm/s,
