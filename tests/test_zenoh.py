@@ -1,0 +1,280 @@
+"""The zenoh interface of SPEC §5 against the real daemons in lockstep, on loopback."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+from sitl_harness import CLI, free_tcp_port, free_udp_port, start_plant
+
+from bridge import schemas
+from bridge.zenoh_link import make_config, open_session
+from quadctl.record import load
+
+VEHICLE = "uav1"
+KEYS = schemas.keys(VEHICLE)
+WAIT_S = 30.0
+
+
+class Client:
+    """A zenoh peer of the controller: status and state collected in the background."""
+
+    def __init__(self, endpoint: str):
+        self.session = open_session(make_config(None, connect=endpoint))
+        self.status: list[dict] = []
+        self.states: list[dict] = []
+        self._lock = threading.Lock()
+        self._subs = [
+            self.session.declare_subscriber(KEYS.status, self._on_status),
+            self.session.declare_subscriber(KEYS.state, self._on_state),
+        ]
+
+    def _on_status(self, sample):
+        with self._lock:
+            self.status.append(json.loads(sample.payload.to_bytes()))
+
+    def _on_state(self, sample):
+        with self._lock:
+            self.states.append(schemas.decode_state(sample.payload.to_bytes()))
+
+    def ask(self, kind: str, payload: bytes, timeout: float = 10.0):
+        """(ok, error) of a command sent as a query; None if nobody answered."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for reply in self.session.get(KEYS.command(kind), payload=payload, timeout=2.0):
+                if reply.ok is not None:
+                    return schemas.decode_ack(reply.ok.payload.to_bytes())
+            time.sleep(0.1)
+        return None
+
+    def wait_status(self, event: str, timeout: float = WAIT_S, **match) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                for s in self.status:
+                    if s["event"] == event and all(s.get(k) == v for k, v in match.items()):
+                        return s
+            time.sleep(0.02)
+        raise AssertionError(f"no {event} {match} status in {self.status}")
+
+    def latest_state(self) -> dict:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self.states:
+                    return self.states[-1]
+            time.sleep(0.02)
+        raise AssertionError("no state received")
+
+    def close(self):
+        for sub in self._subs:
+            sub.undeclare()
+        self.session.close()
+
+
+@dataclass
+class Flight:
+    controller: object  # sitl_harness.Daemon
+    client: Client
+    endpoint: str
+    out: Path
+
+    def finish(self) -> dict:
+        """Stop the controller (SIGINT); its record."""
+        self.controller.stop(signal.SIGINT)
+        return load(self.out)
+
+
+@pytest.fixture
+def flight(daemons, tmp_path):
+    """Plant (lockstep, open-ended) + controller hovering at the origin, zenoh on a free
+    port, and a zenoh client of it."""
+    port, endpoint = free_udp_port(), f"tcp/127.0.0.1:{free_tcp_port()}"
+    start_plant(daemons, port)
+    out = tmp_path / "run"
+    controller = daemons(
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--zenoh-endpoint",
+        endpoint,
+        "--out",
+        str(out),
+        "--vehicle",
+        VEHICLE,
+    )
+    controller.wait_line("controller: zenoh on")
+    controller.wait_line("controller: plant")
+    client = Client(endpoint)
+    try:
+        client.latest_state()  # flying
+        yield Flight(controller, client, endpoint, out)
+    finally:
+        client.close()
+
+
+def send(endpoint: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, "send", *args, "--zenoh-endpoint", endpoint],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_waypoints_from_quadctl_send_are_each_passed(flight):
+    f = flight
+    points = [(2.0, 0.0, 2.0), (2.0, 2.0, 3.0), (0.0, 2.0, 2.0)]
+    args = [a for p in points for a in ("--point", *map(str, p))]
+    r = send(f.endpoint, "waypoints", *args, "--speed", "1.5")
+    assert r.returncode == 0, r.stderr
+    assert "taken" in r.stdout
+    f.client.wait_status("trajectory_finished", mode="waypoints")
+    reached = [s["index"] for s in f.client.status if s["event"] == "waypoint_reached"]
+    assert reached == [0, 1, 2]
+    time.sleep(0.5)  # a few simulated seconds of hover at the last point
+    rec = f.finish()
+    p = rec["position"]
+    for wp in points:
+        assert np.linalg.norm(p - wp, axis=1).min() <= 0.1, wp
+    assert np.linalg.norm(p[-1] - points[-1]) <= 0.05
+    assert f.controller.summary()["commands_accepted"] == "1"
+
+
+def test_a_setpoint_changes_course_without_a_jump(flight):
+    f = flight
+    assert f.client.ask(
+        "waypoints", schemas.encode_waypoints([((5.0, 0.0, 3.0), 0.0), ((5.0, 5.0, 3.0), 0.0)], 2.0)
+    ) == (True, None)
+    time.sleep(0.1)  # well into the first leg (lockstep runs ≈ 25× real time)
+    assert f.client.ask("setpoint", schemas.encode_setpoint((-2.0, 1.0, 1.0), yaw=0.5)) == (
+        True,
+        None,
+    )
+    f.client.wait_status("trajectory_finished", mode="setpoint")
+    time.sleep(0.3)
+    rec = f.finish()
+    dt = float(rec["meta_dt"])
+    dp = np.abs(np.diff(rec["position_d"], axis=0)).max()
+    dv = np.abs(np.diff(rec["velocity_d"], axis=0)).max()
+    assert dp <= 5.0 * dt * 1.05  # never faster than the 5 m/s limit: no jump
+    assert dv <= 4.0 * dt * 1.5  # acceleration bounded by the 4 m/s² limit
+    assert np.linalg.norm(rec["position"][-1] - (-2.0, 1.0, 1.0)) <= 0.05
+
+
+BAD = [
+    ("setpoint", b"not json", "<payload>"),
+    ("setpoint", b'{"position":[1,2]}', "position"),
+    ("setpoint", b'{"position":[1,2,3],"colour":1}', "colour"),
+    ("setpoint", b'{"position":[1,2,NaN]}', "position[2]"),
+    ("setpoint", b'{"position":[1,2,"3"]}', "position[2]"),
+    ("setpoint", b'{"yaw":0}', "position"),
+    ("setpoint", b'{"position":[1,2,-1]}', "position[2]"),
+    ("setpoint", b'{"position":[101,0,5]}', "position[0]"),
+    ("waypoints", b'{"waypoints":[]}', "waypoints"),
+    ("waypoints", schemas.encode_waypoints([((0.0, 0.0, 1.0), 0.0)] * 1001, 1.0), "waypoints"),
+    ("waypoints", b'{"waypoints":[{"position":[1,1,1]}],"speed":0}', "speed"),
+    ("waypoints", b'{"waypoints":[{"position":[1,1,1e999]}]}', "waypoints[0].position[2]"),
+    ("trajectory", b'{"type":"loop"}', "type"),
+    ("trajectory", b'{"type":"hover","position":[0,0,200]}', "position[2]"),
+]
+
+
+def test_bad_payloads_are_refused_by_field_and_the_vehicle_keeps_tracking(flight):
+    f = flight
+    assert f.client.ask("setpoint", schemas.encode_setpoint((1.0, 1.0, 2.0))) == (True, None)
+    f.client.wait_status("trajectory_finished", mode="setpoint")
+    for kind, payload, field in BAD:
+        ok, error = f.client.ask(kind, payload)
+        assert not ok and error.startswith(f"{field}:"), (payload, error)
+    f.client.session.put(KEYS.setpoint, b'{"position":"up"}')  # a put: no answer, a status
+    f.client.wait_status(
+        "rejected", kind="setpoint", error="position: expected an array of 3 numbers, got string"
+    )
+    state = f.client.latest_state()
+    assert state["mode"] == "setpoint"
+    assert np.linalg.norm(np.array(state["position"]) - (1.0, 1.0, 2.0)) < 0.05
+    f.finish()
+    assert int(f.controller.summary()["commands_rejected"]) == len(BAD) + 1
+
+
+def test_refusal_from_the_command_line_exits_1(flight):
+    f = flight
+    r = send(f.endpoint, "setpoint", "0", "0", "-3")
+    assert r.returncode == 1
+    assert "position[2]" in r.stderr
+
+
+def test_a_second_senders_command_is_taken(flight):
+    f = flight
+    assert f.client.ask("setpoint", schemas.encode_setpoint((0.0, 0.0, 1.0))) == (True, None)
+    r = send(f.endpoint, "trajectory", "hover", "--position", "1", "-1", "1.5")  # another peer
+    assert r.returncode == 0, r.stderr
+    f.client.wait_status("trajectory_finished", mode="hover")
+    time.sleep(0.3)
+    rec = f.finish()
+    assert np.linalg.norm(rec["position"][-1] - (1.0, -1.0, 1.5)) <= 0.05
+
+
+def test_a_late_subscriber_receives_state(flight):
+    f = flight
+    time.sleep(1.0)
+    late = Client(f.endpoint)
+    try:
+        state = late.latest_state()
+        assert set(schemas.STATE_KEYS) <= set(state)
+        assert state["mode"] == "hover" and len(state["attitude"]) == 3
+    finally:
+        late.close()
+    r = subprocess.run(
+        [*CLI, "watch", "--count", "3", "--zenoh-endpoint", f.endpoint],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("hover") == 3
+
+
+def test_state_is_published_at_20_hz_or_more(flight):
+    f = flight
+    n0 = len(f.client.states)
+    time.sleep(2.0)
+    assert (len(f.client.states) - n0) / 2.0 >= 20.0
+
+
+def test_the_alive_token_goes_when_the_controller_stops(flight):
+    f = flight
+    events = []
+    sub = f.client.session.liveliness().declare_subscriber(
+        KEYS.alive, lambda s: events.append(s.kind), history=True
+    )
+    try:
+        deadline = time.monotonic() + 10
+        while zenoh.SampleKind.PUT not in events and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert zenoh.SampleKind.PUT in events
+        f.controller.stop(signal.SIGTERM)
+        deadline = time.monotonic() + 10
+        while zenoh.SampleKind.DELETE not in events and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert events[-1] == zenoh.SampleKind.DELETE
+    finally:
+        sub.undeclare()
+
+
+def test_send_without_a_controller_exits_2():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    r = send(endpoint, "setpoint", "0", "0", "1", "--timeout", "1")
+    assert r.returncode == 2
+    assert "no controller answered" in r.stderr
