@@ -23,7 +23,7 @@ import time
 
 from bridge.link import LOCKSTEP_SPIN_S, Link
 
-CLI = [sys.executable, "-m", "quadctl.cli"]
+CLI = [sys.executable, "-m", "quadctl"]
 PINGS = 20000
 
 _ECHO = """

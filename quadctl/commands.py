@@ -16,7 +16,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from bridge.schemas import (
     FlightVolume,
@@ -98,6 +98,7 @@ class _Request:
     cmd: object
     done: Done
     attempt: int = 0
+    received: float = field(default_factory=time.perf_counter)
 
 
 @dataclass
@@ -121,6 +122,8 @@ class ReferenceManager:
         self.limits, self.volume, self.dt, self.lockstep = limits, volume, dt, lockstep
         self.active = trajectory
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
+        # wall seconds from a command's arrival to the first control step that flies it
+        self.latencies: collections.deque[float] = collections.deque(maxlen=10_000)
         self._cv = threading.Condition()
         self._queued: _Request | None = None
         self._planning_until: float | None = None
@@ -132,6 +135,7 @@ class ReferenceManager:
         self._next_waypoint = 0
         self._finished = False
         self._closed = False
+        self._arrival: float | None = None  # when the command now switching in arrived
         self._worker = threading.Thread(target=self._plan_loop, name="planner", daemon=True)
         self._worker.start()
 
@@ -167,6 +171,9 @@ class ReferenceManager:
         active = self.active
         if isinstance(active, Chain) and t >= active.t_switch:
             active = self.active = active.second
+            if self._arrival is not None:
+                self.latencies.append(time.perf_counter() - self._arrival)
+                self._arrival = None
         ref = active.sample(t)
         self._watch(active, t)
         return ref
@@ -198,6 +205,7 @@ class ReferenceManager:
         request = ready.request
         if t <= ready.t_switch + 1e-9:
             self.active = Chain(self.active, ready.trajectory, ready.t_switch)
+            self._arrival = request.received
             self.events.append(
                 {
                     "event": "accepted",
@@ -275,5 +283,5 @@ class ReferenceManager:
         if self.lockstep:
             return 0.0
         points = len(getattr(request.cmd, "waypoints", ())) + 1
-        wall = (0.05 + 0.001 * points) * (2**request.attempt)
+        wall = (0.005 + 0.001 * points) * (2**request.attempt)  # planning: ≈ 0.5 ms a point
         return math.ceil(wall * self._rate / self.dt) * self.dt

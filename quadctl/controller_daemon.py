@@ -14,6 +14,8 @@ telemetry follow, while the plant integrates.
   law is re-initialised at the new state.
 - States stamped earlier than the last one mean a restarted plant: a new flight begins.
 - Bad input (garbage, bad CRC, non-finite values) is counted and ignored.
+- Position and velocity go through `StateEstimator` (quantised over MAVLink); the control
+  law, the record and the telemetry see the estimate.
 - Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
   threads and flown through the FlightComputer's ReferenceManager; the state is published
   at `STATE_HZ` of wall-clock time, status events as they happen, and the liveliness token
@@ -28,12 +30,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from bridge import mavlink as wire
 from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
+from quadctl.estimator import StateEstimator
 from quadctl.flight import FlightComputer
 from quadctl.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
@@ -57,6 +62,7 @@ class ControllerSettings:
     lockstep: bool = True  # the HIL_ACTUATOR_CONTROLS flag
     home: Home = DEFAULT_HOME
     system: int = 1
+    estimator_time_constant: float = 0.05  # s; 0 = fly on the raw quantised measurements
     vehicle_name: str = schemas.DEFAULT_VEHICLE
     volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
 
@@ -77,6 +83,13 @@ class ControllerDaemon:
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
         self.fc = self._new_flight(vehicle, gains)
+        self.estimator = (
+            None
+            if settings.estimator_time_constant == 0
+            else StateEstimator(
+                1.0 / gains.control_rate, settings.estimator_time_constant, vehicle.gravity
+            )
+        )
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
         self._next_state_pub = 0.0
@@ -175,16 +188,24 @@ class ControllerDaemon:
         fc = self.fc
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
             self.plant.reply_to(self.plant.last_address)
-        if not fc.started:
+        fresh = not fc.started
+        if fresh:
             self._first_wall = now
         elif t_us < self._last_us:
             self._restart(state)
+            fresh = True
         else:
             gap = t_us - self._last_us
             if gap != self._dt_us:
+                fresh = self.failsafe  # the estimate cannot bridge lost time either
                 self._gap(gap, state)
         if self.failsafe:
             self._leave_failsafe(state, now)
+        if self.estimator is not None:
+            if fresh:
+                self.estimator.reset(state)
+            state = self.estimator.step(state, wire.specific_force_from(v))
+        fc = self.fc
         out = fc.step(state)
         command = wire.encode_actuator_controls(
             self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
@@ -364,4 +385,9 @@ class ControllerDaemon:
         if self.zenoh is not None:
             fields["commands_accepted"] = self.zenoh.accepted
             fields["commands_rejected"] = self.zenoh.rejected
+            refs = self.fc.references
+            if refs is not None and refs.latencies:
+                p50, p99 = np.percentile(np.array(refs.latencies) * 1e6, [50, 99])
+                fields["command_latency_p50_us"] = f"{p50:.0f}"
+                fields["command_latency_p99_us"] = f"{p99:.0f}"
         return "controller: summary " + " ".join(f"{k}={v}" for k, v in fields.items())

@@ -308,6 +308,7 @@ def cmd_controller(args) -> int:
         home=_home(args),
         system=1 + args.instance,
         vehicle_name=_vehicle_name(args.vehicle),
+        estimator_time_constant=args.estimator_time_constant,
         volume=args.flight_volume or DEFAULT_VOLUME,
     )
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
@@ -433,6 +434,14 @@ def _add_controller(sub) -> None:
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
     )
     _add_home(p)
+    p.add_argument(
+        "--estimator-time-constant",
+        type=non_negative_float,
+        default=0.05,
+        metavar="S",
+        help="complementary filter on the quantised position and velocity, predicted with "
+        "the accelerometer (default 0.05 s; 0 = raw measurements)",
+    )
     _add_zenoh(p)
     p.add_argument(
         "--no-zenoh", action="store_true", help="MAVLink only: no zenoh session, no commands"

@@ -1,0 +1,66 @@
+"""The complementary filter that the controller daemon puts behind the MAVLink link."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bridge import mavlink as wire
+from bridge.frames import LocalTangentPlane
+from plant.daemon import specific_force
+from plant.dynamics import Quadrotor
+from quadctl.control import CascadedController
+from quadctl.estimator import StateEstimator
+from quadctl.trajectory import Helix
+
+
+def fly_measured(vehicle, gains, seconds=6.0):
+    """Fly the helix on true states; yield (true state, state as HIL_STATE carries it,
+    specific force as HIL_STATE carries it)."""
+    ctrl = CascadedController(vehicle, gains)
+    plant = Quadrotor(vehicle, ctrl.dt)
+    ltp, mav, path = LocalTangentPlane(), wire.new_mavlink(1, 1), Helix()
+    ctrl.reset(plant.state(), path.sample(0.0))
+    for _ in range(round(seconds / ctrl.dt)):
+        true = plant.state()
+        frame = wire.encode_hil_state(mav, ltp, true, specific_force(plant))
+        values = wire.HIL_STATE.unpack(frame)
+        yield true, wire.state_from_hil_state(values, ltp), wire.specific_force_from(values)
+        plant.step(ctrl.step(true, path.sample(true.t)).omega)
+
+
+def test_the_estimate_beats_the_quantised_measurement(vehicle, tuned):
+    est = StateEstimator(1.0 / tuned.control_rate, 0.05, vehicle.gravity)
+    raw_err, est_err, vel_raw, vel_est = [], [], [], []
+    for k, (true, measured, force) in enumerate(fly_measured(vehicle, tuned)):
+        if k == 0:
+            est.reset(measured)
+        estimate = est.step(measured, force)
+        if true.t > 2.0:  # after the move onto the path
+            raw_err.append(np.subtract(measured.position, true.position))
+            est_err.append(np.subtract(estimate.position, true.position))
+            vel_raw.append(np.subtract(measured.velocity, true.velocity))
+            vel_est.append(np.subtract(estimate.velocity, true.velocity))
+        assert estimate.attitude == measured.attitude and estimate.rates == measured.rates
+
+    def rms(e):
+        return float(np.sqrt(np.mean(np.square(e))))
+
+    assert rms(raw_err) > 2e-3  # degE7 and mm steps: a few millimetres
+    assert rms(est_err) < 0.5 * rms(raw_err)
+    assert rms(vel_est) < 0.5 * rms(vel_raw)
+    assert np.abs(est_err).max() < 0.01  # no drift, no lag
+
+
+def test_the_step_to_step_change_is_smooth(vehicle, tuned):
+    """What the outer loop differentiates in effect: no centimetre steps in the estimate."""
+    est = StateEstimator(1.0 / tuned.control_rate, 0.05, vehicle.gravity)
+    raw, smooth = [], []
+    for k, (_true, measured, force) in enumerate(fly_measured(vehicle, tuned, 4.0)):
+        if k == 0:
+            est.reset(measured)
+        raw.append(measured.position)
+        smooth.append(est.step(measured, force).position)
+    jerk_raw = np.abs(np.diff(np.array(raw), 2, axis=0)).max()
+    jerk_est = np.abs(np.diff(np.array(smooth), 2, axis=0)).max()
+    assert jerk_raw > 5e-3  # a quantisation step of ≈ 1 cm
+    assert jerk_est < 0.1 * jerk_raw
