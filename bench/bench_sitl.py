@@ -1,7 +1,7 @@
 """SITL benchmarks (issue 3): lockstep speed, real-time timing, end-to-end latency.
 
     python bench/bench_sitl.py                      # lockstep 30 s, real time 60 s
-    python bench/bench_sitl.py --realtime-seconds 10 --spin-ms 2
+    python bench/bench_sitl.py --realtime-seconds 10 --spin-ms 0.3
 
 1. Lockstep, plant and controller as two processes at 500 Hz: mean step time (wall time of
    the run / steps), next to the bare UDP round trip between two Python processes measured

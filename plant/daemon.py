@@ -9,10 +9,11 @@ HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
   must not stall the run; the controller answers a repeat with the command it already sent).
 - Real time: step on the wall clock at absolute deadlines (`rate` × speed factor), sleeping
   on the socket in chunks of at most `SLEEP_CHUNK_S` and busy-waiting the last `spin`
-  seconds (default `SPIN_S`; a VM can wake a sleeping process milliseconds late, so a
-  spin as long as the period buys the tightest timing for a core). Each tick steps with the
-  latest command, then sends the new state; a tick more than half a period late counts as
-  a missed deadline. A command older than `STALE_S` of simulated time is replaced by
+  seconds (default `SPIN_S` = 2 ms, the whole period at 500 Hz: a VM can wake a sleeping
+  process milliseconds late, so the plant spends a core on its timing, as a SITL
+  simulator does; `--spin-ms 0.3` saves the core at 0.46 % missed deadlines). Each tick
+  steps with the latest command, then sends the new state; a tick more than half a period
+  late counts as a missed deadline. A command older than `STALE_S` of simulated time is replaced by
   motors off, as PX4's Gazebo plugin does.
 
 Garbage datagrams and bad-CRC frames are counted and ignored. SIGINT/SIGTERM stop the loop
@@ -39,7 +40,7 @@ COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopil
 RECV_TIMEOUT_S = 0.02  # bounds the reaction to a stop signal
 RESEND_S = 0.05  # lockstep: repeat an unanswered state after this long
 STALE_S = 0.2  # real time: an older command means motors off (simulated seconds)
-SPIN_S = 0.0003  # real time: busy-wait this close to a deadline instead of sleeping (default)
+SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
 SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
 REANCHOR_PERIODS = 10  # real time: further behind than this, restart the clock
 HEARTBEAT_S = 1.0

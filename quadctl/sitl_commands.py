@@ -266,7 +266,8 @@ def _add_plant(sub) -> None:
         type=non_negative_float,
         metavar="MS",
         help="with --realtime: busy-wait this long before each deadline instead of "
-        "sleeping (default 0.3; the period, e.g. 2 at 500 Hz, for the tightest timing)",
+        "sleeping (default 2: the whole period at 500 Hz, a core for the tightest timing; "
+        "0.3 frees the core at the cost of late ticks)",
     )
     p.add_argument(
         "--state-message",

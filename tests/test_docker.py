@@ -52,6 +52,17 @@ def test_the_daemons_find_each_other_across_containers(compose):
     assert plant.realtime == controller.realtime
 
 
+def test_the_controller_reaches_the_router_through_its_zenoh_config(compose):
+    spec = compose["services"]["controller"]
+    args = build_parser().parse_args(spec["command"])
+    mounts = dict(v.split(":")[:2] for v in spec["volumes"])
+    host_file = DOCKER / next(h for h, c in mounts.items() if c == args.zenoh_config)
+    config = zenoh.Config.from_file(str(host_file))  # valid for zenoh itself
+    assert json.loads(config.get_json("connect/endpoints")) == ["tcp/zenoh-router:7447"]
+    router = build_parser().parse_args(compose["services"]["zenoh-router"]["command"])
+    assert any(e.endswith(":7447") for e in router.listen)
+
+
 def test_dockerfile_installs_the_package():
     text = (DOCKER / "Dockerfile").read_text()
     assert "FROM python:3.11-slim" in text

@@ -33,14 +33,16 @@ from quadctl.state import VehicleState
 
 STOP_BOUND_S = 1.5  # SPEC: a clean stop within 1 s; the bound leaves room for a loaded CI
 # Lockstep over MAVLink vs the offline run, scenario 1, 30 s, tuned gains. The controller
-# sees positions in degE7 (one step: 7.5 mm east, 11.1 mm north) and mm, velocities in cm/s,
-# so its record (the measured state) carries up to half a step of quantisation on top of a
-# true tracking error of ~0.3 mm. Measured on this machine: settle time 0.830 vs 0.832 s,
-# peak error after 10 s differs by [4.6, 8.5, 0.8] mm, RMS by [2.0, 3.2, 0.4] mm.
+# sees positions in degE7 (one step: 7.5 mm east, 11.1 mm north) and mm, velocities in cm/s;
+# its estimator (quadctl.estimator) smooths them, and its record holds that estimate, on
+# top of a true tracking error of ~0.3 mm. Measured on this machine: settle time 0.834 vs
+# 0.832 s, peak error after 10 s [2.6, 2.9, 1.0] mm vs [0.4, 0.2, 0.3] mm, RMS within
+# 0.5 mm, time at a motor limit 0.938 vs 0.936 s (6.8 s without the estimator).
 SETTLE_TOL_S = 0.02
 OVERSHOOT_TOL = 0.005  # fraction of the initial z error
-PEAK_TOL_M = (0.007, 0.012, 0.002)
-RMS_TOL_M = (0.004, 0.005, 0.001)
+PEAK_TOL_M = (0.004, 0.004, 0.0015)
+RMS_TOL_M = (0.001, 0.001, 0.001)
+SATURATION_TOL_S = 0.05
 
 
 class Listener:
@@ -114,6 +116,7 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
         print(f"{key} difference [x, y, z]: {np.round(diff * 1000, 2).tolist()} mm")
     assert abs(metrics["settle_time_s"] - offline["settle_time_s"]) <= SETTLE_TOL_S
     assert abs(metrics["overshoot_z"] - offline["overshoot_z"]) <= OVERSHOOT_TOL
+    assert abs(metrics["motor_saturation_s"] - offline["motor_saturation_s"]) <= SATURATION_TOL_S
     for key, tol in (("peak_error_m", PEAK_TOL_M), ("rms_error_m", RMS_TOL_M)):
         diff = np.abs(np.array(metrics[key]) - np.array(offline[key]))
         assert (diff <= np.array(tol)).all(), (key, diff)
