@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -185,12 +184,17 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
     assert int(summary["steps"]) == 1500
     assert json.loads(out)["realtime_factor"] == pytest.approx(1.0, abs=0.05)
 
-    # mavlogdump.py, pymavlink's own log reader, reads the tlog.
-    dump = shutil.which("mavlogdump.py")
-    if dump is None:
-        pytest.skip("mavlogdump.py is not on PATH")
+    # mavlogdump.py, pymavlink's own log reader (the module of the installed pymavlink, not
+    # whatever `mavlogdump.py` is first on PATH), reads the tlog.
     res = subprocess.run(
-        [sys.executable, dump, "--types", "HIL_ACTUATOR_CONTROLS", str(tlog)],
+        [
+            sys.executable,
+            "-m",
+            "pymavlink.tools.mavlogdump",
+            "--types",
+            "HIL_ACTUATOR_CONTROLS",
+            str(tlog),
+        ],
         capture_output=True,
         text=True,
         timeout=60,
