@@ -18,6 +18,10 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)  # `--vehicle` must never mean `--vehicle-file`
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # one clear line, not usage + traceback
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
