@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -127,10 +128,11 @@ def progress_printer(label: str):
 def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
     from quadctl.metrics import format_metrics
 
-    if as_json:
-        print(json.dumps(metrics))
-    else:
-        print(format_metrics(metrics, header))
+    text = json.dumps(metrics) if as_json else format_metrics(metrics, header)
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:  # the reader (e.g. `up`, interrupted) has gone: nothing to tell
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # as the docs advise
 
 
 def cmd_simulate(args) -> int:

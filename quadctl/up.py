@@ -187,8 +187,15 @@ def fly_up(args) -> int:
         interrupted = True
         print("up: interrupted, stopping the plant and the controller", file=sys.stderr)
     finally:
-        _stop(procs)
-        signal.signal(signal.SIGTERM, previous)
+        # A second Ctrl-C or SIGTERM (`timeout` sends one to the process and one to its
+        # group) must not cut the shutdown short: the children get theirs from _stop.
+        previous_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        try:
+            _stop(procs)
+        finally:
+            signal.signal(signal.SIGINT, previous_int)
+            signal.signal(signal.SIGTERM, previous)
     stdout = procs[1].stdout.read() if len(procs) > 1 and procs[1].stdout else ""
     statuses = [p.returncode for p in procs]
     metrics = json.loads(stdout) if stdout.strip() else None
