@@ -13,8 +13,9 @@ HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
   process milliseconds late, so the plant spends a core on its timing, as a SITL
   simulator does; `--spin-ms 0.3` saves the core at 0.46 % missed deadlines). Each tick
   steps with the latest command, then sends the new state; a tick more than half a period
-  late counts as a missed deadline. A command older than `STALE_S` of simulated time is replaced by
-  motors off, as PX4's Gazebo plugin does.
+  late counts as a missed deadline. The simulated clock starts with the first command (the
+  plant holds its initial state until a controller answers). A command older than
+  `STALE_S` of simulated time is replaced by motors off, as PX4's Gazebo plugin does.
 
 Garbage datagrams and bad-CRC frames are counted and ignored. SIGINT/SIGTERM stop the loop
 within one receive timeout and print a final one-line summary on stderr.
@@ -297,7 +298,9 @@ class PlantDaemon:
             self.lateness.append(late)
             if late > half:
                 self.missed += 1
-            if not first:
+            # The clock starts with the controller's first command: until then the plant
+            # holds its initial state and keeps offering it.
+            if not first and self._command_t > -math.inf:
                 if self.plant.t - self._command_t > STALE_S:
                     self._omega = (0.0, 0.0, 0.0, 0.0)
                     self.motors_off += 1

@@ -27,38 +27,73 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return value
+def _number(cast, minimum, inclusive: bool, words: str):
+    """An argparse type: a finite `cast` number above (or at) `minimum`."""
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            kind = "an integer" if cast is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
+        if not math.isfinite(value) or value < minimum or (value == minimum and not inclusive):
+            raise argparse.ArgumentTypeError(f"must be {words}, got {text!r}")
+        return value
+
+    return parse
 
 
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return value
+positive_float = _number(float, 0.0, False, "a positive number")
+non_negative_float = _number(float, 0.0, True, "a finite number >= 0")
+positive_int = _number(int, 1, True, ">= 1")
+non_negative_int = _number(int, 0, True, ">= 0")
 
 
-def add_flight_options(p: argparse.ArgumentParser, vehicle_alias: bool = False) -> None:
-    """Options shared by every command that flies a scenario.
+def add_vehicle_file(p: argparse.ArgumentParser, alias: bool = False) -> None:
+    """`--vehicle-file`; `simulate`, which has no zenoh vehicle name, also takes `--vehicle`."""
+    names = ("--vehicle-file", "--vehicle") if alias else ("--vehicle-file",)
+    p.add_argument(
+        *names,
+        dest="vehicle_file",
+        metavar="FILE",
+        help="vehicle TOML (default: Table 1 of the paper, shipped)",
+    )
 
-    `--vehicle-file` names the vehicle TOML; `simulate`, which has no zenoh vehicle name,
-    also takes it as `--vehicle` (`vehicle_alias`)."""
+
+def add_scenario(
+    p: argparse.ArgumentParser, what: str = "1 no disturbance, 2 white noise, 3 wind gusts"
+) -> None:
     p.add_argument(
         "--scenario",
         type=int,
         choices=(1, 2, 3),
         default=1,
-        help="section IV scenario: 1 no disturbance, 2 white noise, 3 wind gusts (default 1)",
+        help=f"section IV scenario: {what} (default 1)",
     )
+
+
+def add_gains(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--gains",
+        default="tuned",
+        metavar="paper|tuned|FILE",
+        help="controller gains: 'paper' = Table 2 for the scenario's case, "
+        "'tuned' = quadctl's set (default), or a TOML file",
+    )
+
+
+def add_substeps(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--substeps",
+        type=positive_int,
+        default=1,
+        help="RK4 substeps per control period (default 1)",
+    )
+
+
+def add_flight_options(p: argparse.ArgumentParser) -> None:
+    """The options of `simulate`."""
+    add_scenario(p)
     p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
     p.add_argument(
         "--duration",
@@ -67,26 +102,9 @@ def add_flight_options(p: argparse.ArgumentParser, vehicle_alias: bool = False) 
         metavar="S",
         help="simulated seconds (default 30, as in the paper)",
     )
-    names = ("--vehicle-file", "--vehicle") if vehicle_alias else ("--vehicle-file",)
-    p.add_argument(
-        *names,
-        dest="vehicle_file",
-        metavar="FILE",
-        help="vehicle TOML (default: Table 1 of the paper, shipped)",
-    )
-    p.add_argument(
-        "--gains",
-        default="tuned",
-        metavar="paper|tuned|FILE",
-        help="controller gains: 'paper' = Table 2 for the scenario's case, "
-        "'tuned' = quadctl's set (default), or a TOML file",
-    )
-    p.add_argument(
-        "--substeps",
-        type=positive_int,
-        default=1,
-        help="RK4 substeps per control period (default 1)",
-    )
+    add_vehicle_file(p, alias=True)
+    add_gains(p)
+    add_substeps(p)
     p.add_argument("--out", metavar="DIR", help="write record.npz and plots here")
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
@@ -188,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Fly the paper's helix in one process (no network) and "
         "print the metrics of SPEC §3.",
     )
-    add_flight_options(p, vehicle_alias=True)
+    add_flight_options(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser(

@@ -12,10 +12,15 @@ import sys
 
 from quadctl.cli import (
     UsageError,
+    add_gains,
+    add_scenario,
+    add_substeps,
+    add_vehicle_file,
     emit_metrics,
     load_flight_params,
+    non_negative_float,
+    non_negative_int,
     positive_float,
-    positive_int,
     progress_printer,
 )
 
@@ -23,26 +28,6 @@ PLANT_PORT = 4560
 GCS_URL = "udpout:127.0.0.1:14550"
 STATE_MESSAGE_CHOICES = ("euler", "quaternion")
 TRAJECTORY_CHOICES = ("hover", "helix")
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
 
 
 def home_point(text: str):
@@ -60,35 +45,6 @@ def home_point(text: str):
 
 
 # --- shared option groups ---------------------------------------------------------------------
-
-
-def _add_vehicle_file(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--vehicle-file",
-        dest="vehicle_file",
-        metavar="FILE",
-        help="vehicle TOML (default: Table 1 of the paper, shipped)",
-    )
-
-
-def _add_scenario(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument(
-        "--scenario",
-        type=int,
-        choices=(1, 2, 3),
-        default=1,
-        help=f"section IV scenario 1, 2 or 3: {what} (default 1)",
-    )
-
-
-def _add_gains(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--gains",
-        default="tuned",
-        metavar="paper|tuned|FILE",
-        help="controller gains: 'paper' = Table 2 for the scenario's case, "
-        "'tuned' = quadctl's set (default), or a TOML file",
-    )
 
 
 def _add_rate(p: argparse.ArgumentParser, default: str) -> None:
@@ -120,15 +76,6 @@ def _add_home(p: argparse.ArgumentParser) -> None:
         type=home_point,
         metavar="LAT,LON,ALT",
         help="geodetic origin of the local frame (default 47.397742,8.545594,488)",
-    )
-
-
-def _add_substeps(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--substeps",
-        type=positive_int,
-        default=1,
-        help="RK4 substeps per control period (default 1)",
     )
 
 
@@ -275,7 +222,7 @@ def _add_plant(sub) -> None:
         default="euler",
         help="euler = HIL_STATE (default), quaternion = HIL_STATE_QUATERNION",
     )
-    _add_scenario(p, "its disturbances")
+    add_scenario(p, "its disturbances")
     p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
     p.add_argument(
         "--duration",
@@ -283,8 +230,8 @@ def _add_plant(sub) -> None:
         metavar="S",
         help="stop after S simulated seconds (default: run until signalled)",
     )
-    _add_vehicle_file(p)
-    _add_substeps(p)
+    add_vehicle_file(p)
+    add_substeps(p)
     _add_home(p)
     p.set_defaults(func=cmd_plant)
 
@@ -415,9 +362,9 @@ def _add_controller(sub) -> None:
         help="initial trajectory: hover where the first state is (default), or the "
         "paper's helix starting at the first state's time",
     )
-    _add_gains(p)
-    _add_scenario(p, "selects the gains case; the plant carries the disturbances")
-    _add_vehicle_file(p)
+    add_gains(p)
+    add_scenario(p, "selects the gains case; the plant carries the disturbances")
+    add_vehicle_file(p)
     p.add_argument(
         "--duration",
         type=positive_float,
@@ -474,7 +421,7 @@ def _add_up(sub) -> None:
         "(free ports when the defaults are taken), fly a scenario to the end, print the "
         "metrics of SPEC §3 and write the record, the tlog and the plots.",
     )
-    _add_scenario(p, "1 no disturbance, 2 white noise, 3 wind gusts")
+    add_scenario(p, "1 no disturbance, 2 white noise, 3 wind gusts")
     p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
     p.add_argument(
         "--duration",
@@ -483,8 +430,8 @@ def _add_up(sub) -> None:
         help="simulated seconds (default: 30, as in the paper, for the helix; until Ctrl-C "
         "for hover)",
     )
-    _add_gains(p)
-    _add_vehicle_file(p)
+    add_gains(p)
+    add_vehicle_file(p)
     p.add_argument(
         "--trajectory",
         choices=TRAJECTORY_CHOICES,
@@ -500,7 +447,7 @@ def _add_up(sub) -> None:
         default="euler",
         help="euler = HIL_STATE (default), quaternion = HIL_STATE_QUATERNION",
     )
-    _add_substeps(p)
+    add_substeps(p)
     p.add_argument(
         "--gcs",
         default=GCS_URL,
