@@ -311,6 +311,47 @@ def test_controller_failsafe_without_states(daemons):
     assert summary["states"] == "21"
 
 
+def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons):
+    """A fake controller commands hover for 0.5 s, then falls silent: after 0.2 s the plant
+    replaces the stale command by motors off and the vehicle falls (SPEC §4, PX4 Gazebo)."""
+    port = free_udp_port()
+    plant = start_plant(daemons, port, "--realtime", "--duration", "1.5")
+    mav = wire.new_mavlink(1, 1)
+    ltp = LocalTangentPlane()
+    omega_h = load_vehicle().hover_omega
+    decoder = wire.Decoder(wire.new_mavlink(1, 1))
+    vz = []  # (t, vertical velocity) of every state, NED down positive
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(3.0)
+        s.sendto(wire.encode_heartbeat(mav, mavlink2.MAV_TYPE_QUADROTOR, 0, 0), ("127.0.0.1", port))
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                data = s.recv(4096)
+            except TimeoutError:
+                break  # the plant has finished its 1.5 s
+            for kind, v, _ in decoder.feed(data):
+                if kind is not wire.HIL_STATE:
+                    continue
+                t = v[0] / 1e6
+                vz.append((t, wire.state_from_hil_state(v, ltp).velocity[2]))
+                if t < 0.5:
+                    s.sendto(
+                        wire.encode_actuator_controls(
+                            mav, v[0], (omega_h,) * 4, 1100.0, True, False
+                        ),
+                        ("127.0.0.1", port),
+                    )
+    plant.finish(timeout=10)
+    t, v = np.array(vz).T
+    assert np.abs(v[(t > 0.1) & (t < 0.5)]).max() < 0.01  # hovering on the commands
+    assert np.abs(v[(t > 0.55) & (t < 0.68)]).max() < 0.05  # the last command still holds
+    falling = (t > 0.8) & (t < 1.4)
+    slope = np.polyfit(t[falling], v[falling], 1)[0]
+    assert slope == pytest.approx(-9.81, rel=0.02)  # motors off: free fall
+    assert int(plant.summary()["motors_off"]) > 300
+
+
 def test_repeated_state_is_answered_again_without_a_new_step(daemons):
     ltp = LocalTangentPlane()
     mav = wire.new_mavlink(1, 25)
