@@ -208,6 +208,27 @@ def test_bad_payloads_are_refused_by_field_and_the_vehicle_keeps_tracking(flight
     assert int(f.controller.summary()["commands_rejected"]) == len(BAD) + 1
 
 
+def test_waypoints_from_a_file(flight, tmp_path):
+    f = flight
+    good = tmp_path / "mission.json"
+    good.write_text(
+        json.dumps(
+            {
+                "waypoints": [{"position": [1, 1, 1], "yaw": 0.5}, {"position": [0, 1, 1]}],
+                "speed": 2.0,
+            }
+        )
+    )
+    r = send(f.endpoint, "waypoints", str(good))
+    assert r.returncode == 0, r.stderr
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"waypoints":[{"position":[1,1,1]},{"position":[0,1]}]}')
+    r = send(f.endpoint, "waypoints", str(bad))
+    assert r.returncode == 1
+    assert "waypoints[1].position: expected 3 numbers, got 2" in r.stderr
+    f.client.wait_status("trajectory_finished", mode="waypoints")
+
+
 def test_refusal_from_the_command_line_exits_1(flight):
     f = flight
     r = send(f.endpoint, "setpoint", "0", "0", "-3")
