@@ -12,6 +12,7 @@ for planning and a late plan is planned again from a later t_s.
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 import threading
 import time
@@ -43,6 +44,28 @@ _LATE_RETRIES = 3
 _LOCKSTEP_PLAN_TIMEOUT_S = 30.0
 
 
+_CHECKS_PER_SEGMENT = 16
+
+
+def _check_path(
+    traj: MinimumJerkWaypoints, t_start: float, volume: FlightVolume, field: str
+) -> MinimumJerkWaypoints:
+    """Refuse a plan whose smooth path leaves the volume between its points (a quintic
+    through a waypoint at the edge can swing past it)."""
+    times = (t_start, *traj.waypoint_times)
+    for k, (a, b) in enumerate(itertools.pairwise(times)):
+        for j in range(1, _CHECKS_PER_SEGMENT + 1):
+            p = traj.sample(a + (b - a) * j / _CHECKS_PER_SEGMENT).position
+            if not volume.contains(p):
+                where = ", ".join(f"{c:.2f}" for c in p)
+                raise SchemaError(
+                    field,
+                    f"the smooth path to point {k} leaves the flight "
+                    f"volume near [{where}]; move it inwards",
+                )
+    return traj
+
+
 def plan(
     cmd, start: Reference, t_start: float, limits: LimitParams, volume: FlightVolume
 ) -> Trajectory:
@@ -68,7 +91,8 @@ def plan(
     if isinstance(cmd, WaypointsCommand):
         points = [(w.position, w.yaw) for w in cmd.waypoints]
         speed = min(cmd.speed, limits.max_speed)
-        return waypoint_trajectory(start, t_start, points, speed, limits.max_accel)
+        traj = waypoint_trajectory(start, t_start, points, speed, limits.max_accel)
+        return _check_path(traj, t_start, volume, "waypoints")
     if isinstance(cmd, TrajectoryCommand):
         if cmd.type == "hover":
             target = cmd.position if cmd.position is not None else start.position
@@ -81,7 +105,7 @@ def plan(
                 max_accel=limits.max_accel,
             )
             traj.name = "hover"
-            return traj
+            return _check_path(traj, t_start, volume, "position")
         if cmd.type == "helix":
             helix = Helix()
             first = helix.sample(0.0)

@@ -172,3 +172,25 @@ def test_real_time_mode_switches_at_a_planned_future_time():
         assert ref.position == pytest.approx(Helix().sample(t_switch).position, abs=1e-12)
     finally:
         m.close()
+
+
+def test_a_path_that_swings_out_of_the_volume_is_refused():
+    """Waypoints inside the volume whose smooth path passes outside it: refused, and the
+    vehicle keeps its hover."""
+    m = ReferenceManager(Hover((90.0, 0.0, 5.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 2)
+        done = Outcome()
+        points = (Waypoint((100.0, 0.0, 5.0)), Waypoint((100.0, 20.0, 5.0)))  # on the edge
+        m.submit("waypoints", WaypointsCommand(points, 5.0), done)
+        fly_until(m, 2 * DT, done, 10)
+        ok, error = done.result
+        assert not ok and error.startswith("waypoints: the smooth path to point")
+        assert m.mode == "hover"
+        inside = WaypointsCommand((Waypoint((95.0, 0.0, 5.0)), Waypoint((95.0, 20.0, 5.0))), 5.0)
+        done = Outcome()
+        m.submit("waypoints", inside, done)
+        fly_until(m, 0.1, done, 10)
+        assert done.result == (True, None)
+    finally:
+        m.close()
