@@ -33,6 +33,7 @@ from quadctl.trajectory import (
     Helix,
     MinimumJerkWaypoints,
     Trajectory,
+    paper_helix,
     setpoint_trajectory,
     stopping_point,
     transition,
@@ -107,12 +108,13 @@ def plan(
             traj.name = "hover"
             return _check_path(traj, t_start, volume, "position")
         if cmd.type == "helix":
-            helix = Helix()
-            first = helix.sample(0.0)
+            first = Helix().sample(0.0)
             volume.check(first.position, field="type")
             lead_in = transition(start, t_start, first, limits.max_speed, limits.max_accel)
             t0 = lead_in.end_time
-            return Chain(lead_in, Helix(t0=t0), t0, name="helix")
+            helix = paper_helix(t0, limits.max_speed, limits.max_accel)
+            volume.check(helix.sample(helix.end_time).position, field="type")
+            return Chain(lead_in, helix, t0, name="helix")
     raise SchemaError("kind", f"cannot plan a {type(cmd).__name__}")
 
 

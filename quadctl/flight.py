@@ -12,17 +12,18 @@ from __future__ import annotations
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
 from quadctl.commands import Done, ReferenceManager
 from quadctl.control import CascadedController, ControlOutput
-from quadctl.params import Gains, VehicleParams
+from quadctl.params import Gains, LimitParams, VehicleParams
 from quadctl.state import Reference, VehicleState
-from quadctl.trajectory import Helix, Hover, Trajectory
+from quadctl.trajectory import Hover, Trajectory, paper_helix
 
 INITIAL_TRAJECTORIES = ("helix", "hover")
 
 
-def initial_trajectory(kind: str, state: VehicleState) -> Trajectory:
-    """The trajectory a flight starts on, anchored at its first state."""
+def initial_trajectory(kind: str, state: VehicleState, limits: LimitParams) -> Trajectory:
+    """The trajectory a flight starts on, anchored at its first state (the helix: the
+    paper's 30 s, then a smooth stop)."""
     if kind == "helix":
-        return Helix(t0=state.t)
+        return paper_helix(state.t, limits.max_speed, limits.max_accel)
     if kind == "hover":
         return Hover(state.position, state.attitude[2])
     raise ValueError(f"unknown trajectory {kind!r} (choose {', '.join(INITIAL_TRAJECTORIES)})")
@@ -59,7 +60,7 @@ class FlightComputer:
 
     def start(self, state: VehicleState) -> None:
         """Begin a flight at `state` on the initial trajectory; the control law reset there."""
-        first = initial_trajectory(self.initial, state)
+        first = initial_trajectory(self.initial, state, self.vehicle.limits)
         self.references = ReferenceManager(
             first, self.vehicle.limits, self.volume, self.dt, self.lockstep
         )

@@ -324,6 +324,27 @@ def stopping_point(position: Vec3, velocity: Vec3, max_accel: float) -> Vec3:
     )
 
 
+PAPER_DURATION_S = 30.0
+
+
+def paper_helix(t0: float, max_speed: float, max_accel: float) -> Trajectory:
+    """The paper's helix for its 30 s from t0, then a smooth stop: its radius and speed keep
+    growing (≈ 11 m/s at 30 s, beyond |x| = 100 m after 99 s), so an open-ended flight
+    brakes from the helix's last state to rest and holds there."""
+    helix = Helix(t0)
+    t_end = t0 + PAPER_DURATION_S
+    last = helix.sample(t_end)
+    stop = setpoint_trajectory(
+        last,
+        t_end,
+        stopping_point(last.position, last.velocity, max_accel),
+        last.yaw,
+        max_speed=max_speed,
+        max_accel=max_accel,
+    )
+    return Chain(helix, stop, t_end, name="helix")
+
+
 class Chain(Trajectory):
     """`first` until `t_switch`, `second` from then on (C2 when they agree at `t_switch`)."""
 

@@ -35,7 +35,7 @@ def test_hover_holds_the_first_state():
 def test_helix_starts_at_the_first_state_time():
     fc = FlightComputer(VEHICLE, GAINS, "helix")
     fc.step(at(7.5))
-    assert fc.references.active.t0 == 7.5
+    assert fc.references.active.first.t0 == 7.5
     assert fc.reference.position == pytest.approx((1.0, 0.0, 1.0))
 
 
@@ -50,6 +50,19 @@ def test_flight_computer_reproduces_the_offline_loop():
         omegas.append(out.omega)
         plant.step(out.omega)
     assert omegas == [tuple(row) for row in offline["omega"].tolist()]
+
+
+def test_an_open_ended_helix_stops_smoothly_after_the_papers_30_s():
+    fc = FlightComputer(VEHICLE, GAINS, "helix")
+    fc.step(at(0.0))
+    refs = fc.references
+    samples = [refs.active.sample(k * 0.01) for k in range(2500, 6000)]  # 25 s to 60 s
+    speeds = [math.dist(r.velocity, (0.0, 0.0, 0.0)) for r in samples]
+    assert speeds[0] > 3.0 and speeds[-1] == 0.0  # flying at 25 s, at rest by 60 s
+    steps = [math.dist(a.position, b.position) for a, b in itertools.pairwise(samples)]
+    assert max(steps) < 0.2  # 0.01 s apart: under 20 m/s, no jump at the switch to braking
+    assert abs(samples[-1].position[0]) < 100 and abs(samples[-1].position[1]) < 100
+    fc.close()
 
 
 def test_commands_before_the_first_state_are_refused():
