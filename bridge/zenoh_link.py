@@ -46,10 +46,16 @@ def make_config(
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
-    if listen is not None:
-        config.insert_json5("listen/endpoints", json.dumps([listen]))
-    if connect is not None:
-        config.insert_json5("connect/endpoints", json.dumps([connect]))
+    for what, endpoint in (("listen", listen), ("connect", connect)):
+        if endpoint is None:
+            continue
+        try:
+            config.insert_json5(f"{what}/endpoints", json.dumps([endpoint]))
+        except zenoh.ZError:
+            raise ZenohConfigError(
+                f"--zenoh-endpoint: {endpoint!r}: expected PROTOCOL/ADDRESS, e.g. "
+                f"{DEFAULT_ENDPOINT}"
+            ) from None
     return config
 
 
@@ -80,8 +86,15 @@ class ControllerLink:
         self._lock = threading.Lock()
         self.accepted = 0
         self.rejected = 0
+        self._state = session.declare_publisher(
+            keys.state, congestion_control=zenoh.CongestionControl.DROP
+        )
+        # DROP for the status too: a congested subscriber must never stall the controller
+        self._status = session.declare_publisher(
+            keys.status, congestion_control=zenoh.CongestionControl.DROP
+        )
         self._entities = []
-        for kind in schemas.COMMAND_KINDS:
+        for kind in schemas.COMMAND_KINDS:  # after the publishers: a command may come at once
             key = keys.command(kind)
             self._entities.append(
                 session.declare_subscriber(
@@ -91,19 +104,14 @@ class ControllerLink:
             self._entities.append(
                 session.declare_queryable(key, lambda query, kind=kind: self._on_query(kind, query))
             )
-        self._state = session.declare_publisher(
-            keys.state, congestion_control=zenoh.CongestionControl.DROP
-        )
-        self._status = session.declare_publisher(
-            keys.status, congestion_control=zenoh.CongestionControl.BLOCK
-        )
         self._token = session.liveliness().declare_token(keys.alive)
 
     def publish_state(self, payload: bytes) -> None:
         self._state.put(payload)
 
     def publish_status(self, event: str, **fields) -> None:
-        self._status.put(schemas.encode_status(event, **fields))
+        with contextlib.suppress(zenoh.ZError):  # undeclared while stopping
+            self._status.put(schemas.encode_status(event, **fields))
 
     def _count(self, ok: bool) -> None:
         with self._lock:
@@ -142,8 +150,9 @@ class ControllerLink:
 
         def done(ok: bool, error: str | None) -> None:
             self._settled(kind, ok, error)
-            query.reply(key, schemas.ack_ok() if ok else schemas.ack_error(error or "refused"))
-            query.drop()
+            with contextlib.suppress(zenoh.ZError):  # the asker or the session has gone
+                query.reply(key, schemas.ack_ok() if ok else schemas.ack_error(error or "refused"))
+                query.drop()
 
         self._on_command(kind, cmd, done)
 

@@ -76,10 +76,12 @@ class Mixer:
             k = 1.0 if spread <= span else (span - spread_rp) / (spread - spread_rp)
             torque = [a + k * b for a, b in zip(roll_pitch, yaw, strict=True)]
         # The collective may drop to make room at the top, but it is never raised above the
-        # demand: at low thrust the torques are scaled down instead (no climb to keep attitude).
+        # demand (nor above the motors' own floor): at low thrust the torques are scaled down
+        # instead (no climb to keep attitude).
         t_high = min((hi - d) / r[0] for d, r in zip(torque, self._rows, strict=True))
-        t = min(thrust, t_high)
-        floor = [r[0] * t - lo for r in self._rows]
+        t_floor = max(lo / r[0] for r in self._rows)  # every motor at ω_min
+        t = max(min(thrust, t_high), t_floor)
+        floor = [r[0] * t - lo for r in self._rows]  # ≥ 0: room below each motor
         k = min([1.0] + [f / -d for f, d in zip(floor, torque, strict=True) if d < 0 and f < -d])
         return tuple(
             math.sqrt(min(hi, max(lo, r[0] * t + k * d)))

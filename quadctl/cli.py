@@ -227,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from bridge.zenoh_link import ZenohConfigError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "gains", None) not in (None, *GAIN_PRESETS) and not Path(args.gains).exists():
@@ -236,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     try:
         return args.func(args)
-    except (ConfigError, UsageError) as exc:
+    except (ConfigError, UsageError, ZenohConfigError) as exc:
         print(f"quadctl: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

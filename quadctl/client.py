@@ -15,6 +15,7 @@ from pathlib import Path
 
 from bridge import schemas
 from bridge.zenoh_link import DEFAULT_ENDPOINT, make_config, open_session
+from quadctl.cli import positive_float, positive_int
 
 EXIT_TAKEN, EXIT_REFUSED, EXIT_NO_ANSWER = 0, 1, 2
 
@@ -139,7 +140,11 @@ def cmd_watch(args) -> int:
             if args.json:
                 print(raw.decode("utf-8", "replace"), flush=True)
             else:
-                s = schemas.decode_state(raw)
+                try:
+                    s = schemas.decode_state(raw)
+                except schemas.SchemaError as exc:
+                    print(f"quadctl watch: ignoring a malformed state: {exc}", file=sys.stderr)
+                    continue
                 print(
                     f"t {s['t']:8.2f}  p {_fmt(s['position'])}  e {_fmt(s['error'])}  "
                     f"rpy {_fmt(s['attitude'])}  {s['mode']}",
@@ -172,7 +177,7 @@ def add_client_parsers(sub) -> None:
     add_zenoh_options(common, "client")
     common.add_argument(
         "--timeout",
-        type=float,
+        type=positive_float,
         default=5.0,
         metavar="S",
         help="seconds to wait for the acknowledgement (default 5)",
@@ -219,7 +224,7 @@ def add_client_parsers(sub) -> None:
         description="Print quadctl/<vehicle>/state and status as they arrive.",
     )
     add_zenoh_options(p, "client")
-    p.add_argument("--count", type=int, metavar="N", help="stop after N states")
-    p.add_argument("--timeout", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--count", type=positive_int, metavar="N", help="stop after N states")
+    p.add_argument("--timeout", type=positive_float, metavar="S", help="stop after S seconds")
     p.add_argument("--json", action="store_true", help="print the raw JSON states")
     p.set_defaults(func=cmd_watch)

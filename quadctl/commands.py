@@ -14,6 +14,8 @@ from __future__ import annotations
 import collections
 import itertools
 import math
+import queue
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -42,7 +44,7 @@ from quadctl.trajectory import (
 
 Done = Callable[[bool, str | None], None]
 _LATE_RETRIES = 3
-_LOCKSTEP_PLAN_TIMEOUT_S = 30.0
+_LOCKSTEP_PLAN_TIMEOUT_S = 5.0  # the loop waits no longer for a plan (signals stay live)
 
 
 _CHECKS_PER_SEGMENT = 16
@@ -135,7 +137,11 @@ class _Plan:
 
 
 class ReferenceManager:
-    """The active trajectory, commands switched in at a planned time, and flight events."""
+    """The active trajectory, commands switched in at a planned time, and flight events.
+
+    Every `done` callback runs on a notifier thread of its own, never under the lock nor
+    on the control thread: answering a query or publishing a status is network I/O.
+    """
 
     def __init__(
         self,
@@ -150,9 +156,12 @@ class ReferenceManager:
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         # wall seconds from a command's arrival to the first control step that flies it
         self.latencies: collections.deque[float] = collections.deque(maxlen=10_000)
+        self.late_plans = 0  # plans that arrived after their switch time and were redone
         self._cv = threading.Condition()
         self._queued: _Request | None = None
+        self._planning: _Request | None = None
         self._planning_until: float | None = None
+        self._planning_dropped = False
         self._ready: _Plan | None = None
         self._t: float | None = None
         self._rate = 1.0  # simulated seconds per wall second, measured
@@ -162,6 +171,9 @@ class ReferenceManager:
         self._finished = False
         self._closed = False
         self._arrival: float | None = None  # when the command now switching in arrived
+        self._answers: queue.SimpleQueue = queue.SimpleQueue()
+        self._notifier = threading.Thread(target=self._notify_loop, name="answers", daemon=True)
+        self._notifier.start()
         self._worker = threading.Thread(target=self._plan_loop, name="planner", daemon=True)
         self._worker.start()
 
@@ -172,20 +184,49 @@ class ReferenceManager:
     def submit(self, kind: str, cmd, done: Done) -> None:
         """Queue a decoded command; `done(ok, error)` is called once it is taken or refused.
         A newer command replaces one that is still waiting (latest wins)."""
+        request = _Request(kind, cmd, done)
         with self._cv:
+            if self._closed:
+                self._answer(request, False, "controller stopping")
+                return
             if self._queued is not None:
-                self._queued.done(False, "superseded by a newer command")
-            self._queued = _Request(kind, cmd, done)
+                self._answer(self._queued, False, "superseded by a newer command")
+            self._queued = request
             self._cv.notify_all()
 
     def close(self) -> None:
+        """Stop planning; every command not yet taken is refused, none is left unanswered."""
         with self._cv:
             self._closed = True
-            if self._queued is not None:
-                self._queued.done(False, "controller stopping")
-                self._queued = None
+            pending = [self._queued, self._planning, self._ready and self._ready.request]
+            self._queued = self._planning = self._ready = None
+            self._planning_until = None
+            for request in pending:
+                if request is not None:
+                    self._answer(request, False, "controller stopping")
             self._cv.notify_all()
         self._worker.join(timeout=2.0)
+        self._answers.put(None)
+        self._notifier.join(timeout=2.0)
+
+    def _answer(self, request: _Request, ok: bool, error: str | None) -> None:
+        if self._notifier.is_alive():
+            self._answers.put((request.done, ok, error))
+        else:  # after close(): nobody left to hand it to
+            request.done(ok, error)
+
+    def _notify_loop(self) -> None:
+        stopping = False
+        while not stopping or not self._answers.empty():
+            item = self._answers.get()
+            if item is None:  # close(): deliver what is still queued, then stop
+                stopping = True
+                continue
+            done, ok, error = item
+            try:
+                done(ok, error)
+            except Exception as exc:  # a vanished peer must not stop the answers
+                print(f"controller: could not answer a command: {exc}", file=sys.stderr)
 
     # --- control thread ---------------------------------------------------------------
 
@@ -219,17 +260,21 @@ class ReferenceManager:
                 self._cv.notify_all()
 
     def _take_plan(self, t: float) -> None:
+        half = 0.5 * self.dt  # step times are whole µs: compare with half a step of slack
         with self._cv:
-            if self.lockstep and self._planning_until is not None and t >= self._planning_until:
-                self._cv.wait_for(
-                    lambda: self._planning_until is None, timeout=_LOCKSTEP_PLAN_TIMEOUT_S
-                )
+            until = self._planning_until
+            waits = self.lockstep and until is not None and t >= until - half
+            if waits and not self._cv.wait_for(
+                lambda: self._planning_until is None, timeout=_LOCKSTEP_PLAN_TIMEOUT_S
+            ):
+                self._planning_until = None  # give up on it; the planner's result is dropped
+                self._planning_dropped = True
             ready, self._ready = self._ready, None
             self._cv.notify_all()
         if ready is None:
             return
         request = ready.request
-        if t <= ready.t_switch + 1e-9:
+        if t <= ready.t_switch + half:
             self.active = Chain(self.active, ready.trajectory, ready.t_switch)
             self._arrival = request.received
             self.events.append(
@@ -240,17 +285,18 @@ class ReferenceManager:
                     "t": ready.t_switch,
                 }
             )
-            request.done(True, None)
-        elif request.attempt + 1 < _LATE_RETRIES:
-            request.attempt += 1
-            with self._cv:
-                if self._queued is None:
-                    self._queued = request
-                    self._cv.notify_all()
-                else:
-                    request.done(False, "superseded by a newer command")
-        else:
-            request.done(False, "planning could not keep up with the flight; try fewer points")
+            self._answer(request, True, None)
+            return
+        self.late_plans += 1
+        with self._cv:
+            if request.attempt + 1 >= _LATE_RETRIES:
+                self._answer(request, False, "planning could not keep up; try fewer points")
+            elif self._queued is not None:
+                self._answer(request, False, "superseded by a newer command")
+            else:
+                request.attempt += 1
+                self._queued = request
+                self._cv.notify_all()
 
     def _watch(self, active: Trajectory, t: float) -> None:
         if active is not self._watched:
@@ -289,19 +335,25 @@ class ReferenceManager:
                     return
                 request, self._queued = self._queued, None
                 t_switch = self._t + self.dt + self._margin(request)
-                self._planning_until = t_switch
+                self._planning, self._planning_until = request, t_switch
+                self._planning_dropped = False
                 base = self.active
             try:
                 traj = plan(request.cmd, base.sample(t_switch), t_switch, self.limits, self.volume)
+                error = None
             except (SchemaError, ValueError) as exc:
-                with self._cv:
-                    self._planning_until = None
-                    self._cv.notify_all()
-                request.done(False, str(exc))
-                continue
+                error = str(exc)
+            except Exception as exc:  # a planner bug must refuse the command, not wedge the loop
+                error = f"cannot plan this command: {type(exc).__name__}: {exc}"
             with self._cv:
-                self._planning_until = None
-                self._ready = _Plan(request, traj, t_switch)
+                if self._planning is not request:  # close() has answered it already
+                    continue
+                dropped = self._planning_dropped
+                self._planning = self._planning_until = None
+                if error is None and not dropped:
+                    self._ready = _Plan(request, traj, t_switch)
+                else:
+                    self._answer(request, False, error or "planning timed out")
                 self._cv.notify_all()
 
     def _margin(self, request: _Request) -> float:

@@ -50,6 +50,7 @@ RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop si
 HEARTBEAT_S = 1.0
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+RESTART_JUMP_US = 500_000  # a state this much older than the last: the plant restarted
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
@@ -112,7 +113,8 @@ class ControllerDaemon:
         self.states = 0
         self.repeats = 0  # repeated states answered with the cached command
         self.skipped = 0  # states missing from the sequence
-        self.invalid = 0  # states with non-finite values
+        self.invalid = 0  # states with non-finite or impossible values
+        self.stale = 0  # states older than the last one (reordered datagrams)
         self.failsafes = 0
         self.restarts = 0
         self.ignored = 0
@@ -137,7 +139,11 @@ class ControllerDaemon:
         return FlightComputer(vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep)
 
     def _on_command(self, kind: str, cmd, done) -> None:
-        self.fc.submit(kind, cmd, done)  # zenoh thread; the flight may be replaced meanwhile
+        """A zenoh thread's decoded command (the flight may be replaced meanwhile)."""
+        if self.failsafe:
+            done(False, "failsafe: no state from the plant; not taking commands")
+            return
+        self.fc.submit(kind, cmd, done)
 
     def _publish(self, state: VehicleState, out: ControlOutput, now: float) -> None:
         link = self.zenoh
@@ -183,7 +189,11 @@ class ControllerDaemon:
         if not wire.state_values_finite(v):
             self.invalid += 1
             return
-        state: VehicleState = convert(v, self.ltp)
+        try:
+            state: VehicleState = convert(v, self.ltp)
+        except (ValueError, ZeroDivisionError, OverflowError):  # e.g. a zero quaternion
+            self.invalid += 1
+            return
         self.states += 1
         fc = self.fc
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
@@ -191,9 +201,12 @@ class ControllerDaemon:
         fresh = not fc.started
         if fresh:
             self._first_wall = now
-        elif t_us < self._last_us:
+        elif t_us < self._last_us - RESTART_JUMP_US:
             self._restart(state)
             fresh = True
+        elif t_us < self._last_us:  # a late or duplicated datagram: not a new flight
+            self.stale += 1
+            return
         else:
             gap = t_us - self._last_us
             if gap != self._dt_us:
@@ -265,6 +278,7 @@ class ControllerDaemon:
         old.close()
         self.recorder = self._new_recorder()
         self.steps = 0
+        self._first_wall = time.perf_counter()
 
     def _enter_failsafe(self, now: float) -> None:
         self.failsafe = True
@@ -342,9 +356,9 @@ class ControllerDaemon:
                     self._enter_failsafe(now)
                 self._heartbeat(now)
         finally:
+            self.fc.close()  # answers the commands not taken, while zenoh can still carry them
             if self.zenoh is not None:
                 self.zenoh.close()
-            self.fc.close()
             for link in (self.plant, self.gcs):
                 if link is not None:
                     link.close()
@@ -375,6 +389,7 @@ class ControllerDaemon:
             "repeats": self.repeats,
             "skipped": self.skipped,
             "invalid": self.invalid,
+            "stale": self.stale,
             "failsafes": self.failsafes,
             "restarts": self.restarts,
             **self.decoder.counters(),

@@ -201,7 +201,11 @@ def load_gains(choice: str = "tuned", case: int = 1) -> Gains:
     path = _shipped(f"gains_{choice}.toml") if choice in GAIN_PRESETS else Path(choice)
     table, where = _read_toml(path)
     cases = table.pop("case", {})
-    if not isinstance(cases, dict) or any(k not in ("1", "2", "3") for k in cases):
+    if (
+        not isinstance(cases, dict)
+        or any(k not in ("1", "2", "3") for k in cases)
+        or any(not isinstance(v, dict) for v in cases.values())
+    ):
         raise ConfigError(f"{where}: case: expected tables [case.1], [case.2] or [case.3]")
     base = _build(Gains, table, where)
     override = cases.get(str(case), {})

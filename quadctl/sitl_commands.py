@@ -401,11 +401,16 @@ def _add_controller(sub) -> None:
 
 
 def cmd_up(args) -> int:
+    from bridge.zenoh_link import ZenohConfigError, make_config
     from quadctl.up import fly_up
 
     _speed_factor(args)
     _vehicle_name(args.vehicle)
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
+    try:  # likewise a bad zenoh option
+        make_config(args.zenoh_config, listen=None if args.zenoh_config else args.zenoh_endpoint)
+    except ZenohConfigError as exc:
+        raise UsageError(str(exc)) from None
     if args.duration is None and args.trajectory == "helix":
         args.duration = 30.0
     if args.lockstep and args.realtime:

@@ -59,10 +59,24 @@ def _one_clear_line(r):
         (("simulate", "--gains", "/no/such/file.toml"), "--gains"),
         (("report", "/no/such/dir"), "record.npz"),
         (("fly",), "invalid choice"),
+        (("send", "setpoint", "0", "0", "1", "--zenoh-endpoint", "garbage"), "--zenoh-endpoint"),
+        (("send", "setpoint", "0", "0", "1", "--timeout", "nan"), "--timeout"),
+        (("send", "setpoint", "0", "0", "1", "--zenoh-config", "/no/such.json5"), "--zenoh-config"),
+        (("watch", "--count", "0"), "--count"),
+        (("controller", "--zenoh-endpoint", "garbage", "--gcs", "none"), "--zenoh-endpoint"),
+        (("controller", "--vehicle", "uav*", "--gcs", "none"), "--vehicle"),
+        (("up", "--zenoh-endpoint", "garbage"), "--zenoh-endpoint"),
+        (("plant", "--vehicle", "x.toml"), "unrecognized arguments"),  # no abbreviations
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     assert needle in _one_clear_line(quadctl(*args))
+
+
+def test_a_gains_file_with_a_bad_case_table_is_one_line(tmp_path):
+    bad = tmp_path / "g.toml"
+    bad.write_text("[case]\n2 = 5\n")
+    assert "case" in _one_clear_line(quadctl("simulate", "--gains", str(bad)))
 
 
 def test_malformed_vehicle_toml_is_one_line(tmp_path):

@@ -194,3 +194,55 @@ def test_a_path_that_swings_out_of_the_volume_is_refused():
         assert done.result == (True, None)
     finally:
         m.close()
+
+
+def test_a_planner_failure_refuses_the_command_and_the_loop_goes_on():
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 2)
+        broken = Outcome()
+        m.submit("waypoints", WaypointsCommand(None, 1.0), broken)  # cannot be iterated
+        fly_until(m, 2 * DT, broken, 2)
+        ok, error = broken.result
+        assert not ok and error.startswith("cannot plan this command: TypeError")
+        good = Outcome()
+        m.submit("setpoint", SetpointCommand((0.0, 0.0, 2.0)), good)
+        fly_until(m, 0.1, good, 2)
+        assert good.result == (True, None)
+    finally:
+        m.close()
+
+
+def test_close_answers_every_command_it_has_not_taken():
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    fly(m, 0.0, 2)
+    big = WaypointsCommand(tuple(Waypoint((float(k % 7), 0.0, 1.0)) for k in range(400)), 1.0)
+    planning, queued = Outcome(), Outcome()
+    m.submit("waypoints", big, planning)  # ≈ 0.2 s of planning
+    m.submit("setpoint", SetpointCommand((0.0, 0.0, 2.0)), queued)  # supersedes or waits
+    m.close()
+    late = Outcome()
+    m.submit("setpoint", SetpointCommand((0.0, 0.0, 3.0)), late)
+    for outcome in (planning, queued, late):
+        assert outcome.event.wait(5.0)
+        assert outcome.result[0] is False
+    assert late.result == (False, "controller stopping")
+
+
+def test_lockstep_switches_at_the_next_step_on_whole_microsecond_times():
+    """The daemon's step times are whole µs (k · 2000 µs · 1e-6): every command must switch
+    in at the step after it was planned, never late."""
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        k = 0
+        for n in range(120):
+            done = Outcome()
+            m.submit("setpoint", SetpointCommand((0.01 * (n % 2), 0.0, 1.0)), done)
+            while not done.event.is_set():
+                m.sample(k * 2000 * 1e-6)
+                k += 1
+                done.event.wait(0.0002)
+            assert done.result == (True, None)
+        assert m.late_plans == 0
+    finally:
+        m.close()

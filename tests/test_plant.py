@@ -248,3 +248,16 @@ def test_gust_is_low_frequency_and_noise_is_white():
 
     assert lag1_correlation(DrydenGust(1.0, 2.0, seed=1, dt=DT)) > 0.99
     assert abs(lag1_correlation(WhiteNoise(1.0, 1.0, seed=1))) < 0.05
+
+
+def test_mixer_with_a_motor_floor_never_reverses_a_torque(vehicle):
+    floored = replace(vehicle, motors=MotorParams(300.0, 1100.0, 0.0))
+    mixer = Mixer(floored)
+    alloc = allocation_matrix(floored)
+    weight_floor = 4 * floored.thrust_coefficient * 300.0**2
+    for thrust, roll in ((0.46, 0.01), (0.46, -0.3), (weight_floor * 0.5, 0.2)):
+        omega = np.array(mixer.mix(thrust, roll, 0.0, 0.0))
+        assert omega.min() >= 300.0 - 1e-9 and omega.max() <= 1100.0 + 1e-9
+        achieved = alloc @ omega**2
+        assert np.sign(achieved[1]) == np.sign(roll) or abs(achieved[1]) < 1e-12
+        assert abs(achieved[1]) <= abs(roll) + 1e-12

@@ -352,6 +352,67 @@ def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons):
     assert int(plant.summary()["motors_off"]) > 300
 
 
+def test_impossible_and_reordered_states_do_not_disturb_the_controller(daemons):
+    """A valid-CRC HIL_STATE_QUATERNION with a zero quaternion is invalid input, an older
+    state (a reordered datagram) is stale: both are counted and ignored, the flight goes on."""
+    ltp = LocalTangentPlane()
+    mav = wire.new_mavlink(1, 25)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(5.0)
+        controller = daemons(
+            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
+        )
+        _, address = s.recvfrom(4096)
+        decoder = wire.Decoder(wire.new_mavlink(1, 25))
+
+        def send_state(k: int) -> None:
+            state = VehicleState(k * 0.002, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+            s.sendto(wire.encode_hil_state(mav, ltp, state, (0, 0, 9.8)), address)
+
+        def answer() -> tuple | None:
+            try:
+                while True:
+                    for kind, v, _ in decoder.feed(s.recv(4096)):
+                        if kind is wire.HIL_ACTUATOR_CONTROLS:
+                            return v
+            except TimeoutError:
+                return None
+
+        for k in range(10):
+            send_state(k)
+            assert answer()[0] == wire.sim_time_usec(k * 0.002)
+        zero_q = mav.hil_state_quaternion_encode(
+            wire.sim_time_usec(0.02),
+            [0.0, 0.0, 0.0, 0.0],
+            0,
+            0,
+            0,
+            473977420,
+            85455940,
+            489000,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            -1000,
+        )
+        s.sendto(zero_q.pack(mav), address)
+        send_state(5)  # 10 ms older than the last
+        s.settimeout(0.3)
+        assert answer() is None  # neither is answered
+        s.settimeout(5.0)
+        send_state(10)
+        assert answer()[0] == wire.sim_time_usec(0.02)
+        controller.stop(signal.SIGTERM)
+    summary = controller.summary()
+    assert (summary["invalid"], summary["stale"], summary["restarts"]) == ("1", "1", "0")
+    assert summary["steps"] == "11"
+
+
 def test_repeated_state_is_answered_again_without_a_new_step(daemons):
     ltp = LocalTangentPlane()
     mav = wire.new_mavlink(1, 25)
