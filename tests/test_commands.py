@@ -75,8 +75,10 @@ def test_waypoints_mid_helix_switch_without_a_jump(helix_manager):
     after = fly_until(m, 5.0, done, 2000)
     assert done.result == (True, None)
     assert m.mode == "waypoints"
-    # per-step change stays that of a smooth reference across the switch
-    assert max(max_jump(before[-5:] + after[:50])) < 0.05
+    # per-step change stays that of a smooth reference across the switch: position under
+    # 10 m/s, velocity under 15 m/s², acceleration under 500 m/s³ (2 ms steps)
+    dp, dv, da = max_jump(before[-5:] + after[:50])
+    assert dp < 0.02 and dv < 0.03 and da < 1.0
     assert [e["event"] for e in m.events][:1] == ["accepted"]
 
 

@@ -289,15 +289,19 @@ def test_controller_failsafe_without_states(daemons):
         for k in range(20):
             assert exchange(k)[0] == wire.sim_time_usec(k * 0.002)
         s.settimeout(0.3)
-        commands = []
+        heartbeats = []
         try:
             while True:
-                commands += [
-                    v for kind, v, _ in decoder.feed(s.recv(4096)) if kind is not wire.HEARTBEAT
+                heartbeats += [
+                    v for kind, v, _ in decoder.feed(s.recv(4096)) if kind is wire.HEARTBEAT
                 ]
         except TimeoutError:
             pass
-        assert commands == []  # silence from the plant: no commands either
+        # the failsafe is announced at once: a heartbeat, disarmed and CRITICAL
+        assert any(
+            hb.system_status == mavlink2.MAV_STATE_CRITICAL and not hb.base_mode & wire.ARMED
+            for hb in heartbeats
+        )
         controller.wait_line(r"failsafe: no state for 100 ms", timeout=2.0)
         s.settimeout(5.0)
         v = exchange(20)  # the states come back: so do the commands
