@@ -96,3 +96,64 @@ def start_plant(daemons, port: int, *args: str) -> Daemon:
     plant = daemons("plant", "--listen", f"udpin:127.0.0.1:{port}", *args)
     plant.wait_line("plant: listening")
     return plant
+
+
+class FakePlant:
+    """The plant played by a test: a UDP socket that a real `quadctl controller` sends to.
+
+    Use as a context manager; `state(k)` is the frame of a resting vehicle at step k."""
+
+    def __init__(self, daemons, *controller_args: str):
+        from bridge import mavlink as wire
+        from bridge.frames import LocalTangentPlane
+
+        self.wire, self.ltp, self.mav = wire, LocalTangentPlane(), wire.new_mavlink(1, 25)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(5.0)
+        self.controller = daemons(
+            "controller",
+            "--plant",
+            f"udpout:127.0.0.1:{self.sock.getsockname()[1]}",
+            "--gcs",
+            "none",
+            *controller_args,
+        )
+        _, self.address = self.sock.recvfrom(4096)  # its heartbeat starts the exchange
+        self.decoder = wire.Decoder(wire.new_mavlink(1, 25))
+
+    def __enter__(self) -> FakePlant:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.sock.close()
+
+    def state(self, k: int) -> bytes:
+        from quadctl.state import VehicleState
+
+        rest = VehicleState(k * 0.002, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
+        return self.wire.encode_hil_state(self.mav, self.ltp, rest, (0.0, 0.0, 9.8))
+
+    def send(self, frame: bytes) -> None:
+        self.sock.sendto(frame, self.address)
+
+    def receive(self, kind, timeout: float = 5.0) -> list[tuple]:
+        """(value, frame) of every message of `kind` until nothing comes for `timeout` s."""
+        self.sock.settimeout(timeout)
+        got = []
+        try:
+            while True:
+                got += [(v, f) for k, v, f in self.decoder.feed(self.sock.recv(4096)) if k is kind]
+        except TimeoutError:
+            return got
+
+    def answer(self, timeout: float = 5.0) -> tuple | None:
+        """The next HIL_ACTUATOR_CONTROLS as (value, frame), or None within `timeout`."""
+        self.sock.settimeout(timeout)
+        try:
+            while True:
+                for kind, v, f in self.decoder.feed(self.sock.recv(4096)):
+                    if kind is self.wire.HIL_ACTUATOR_CONTROLS:
+                        return v, f
+        except TimeoutError:
+            return None

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl_harness import CLI, Daemon, free_udp_port, start_plant
+from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_plant
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
@@ -267,50 +267,25 @@ def test_garbage_and_bad_crc_are_counted_and_ignored(daemons):
 
 def test_controller_failsafe_without_states(daemons):
     """A fake plant: states answered, 300 ms of silence (failsafe), then states again."""
-    ltp = LocalTangentPlane()
-    mav = wire.new_mavlink(1, 25)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        s.settimeout(5.0)
-        controller = daemons(
-            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
-        )
-        _, address = s.recvfrom(4096)  # its heartbeat starts the exchange
-        decoder = wire.Decoder(wire.new_mavlink(1, 25))
-
-        def exchange(k: int) -> tuple:
-            state = VehicleState(k * 0.002, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
-            s.sendto(wire.encode_hil_state(mav, ltp, state, (0, 0, 9.8)), address)
-            while True:
-                for kind, v, _ in decoder.feed(s.recv(4096)):
-                    if kind is wire.HIL_ACTUATOR_CONTROLS:
-                        return v
-
+    with FakePlant(daemons) as plant:
         for k in range(20):
-            assert exchange(k)[0] == wire.sim_time_usec(k * 0.002)
-        s.settimeout(0.3)
-        heartbeats = []
-        try:
-            while True:
-                heartbeats += [
-                    v for kind, v, _ in decoder.feed(s.recv(4096)) if kind is wire.HEARTBEAT
-                ]
-        except TimeoutError:
-            pass
+            plant.send(plant.state(k))
+            assert plant.answer()[0][0] == wire.sim_time_usec(k * 0.002)
+        heartbeats = [hb for hb, _ in plant.receive(wire.HEARTBEAT, timeout=0.3)]
         # the failsafe is announced at once: a heartbeat, disarmed and CRITICAL
         assert any(
             hb.system_status == mavlink2.MAV_STATE_CRITICAL and not hb.base_mode & wire.ARMED
             for hb in heartbeats
         )
-        controller.wait_line(r"failsafe: no state for 100 ms", timeout=2.0)
-        s.settimeout(5.0)
-        v = exchange(20)  # the states come back: so do the commands
+        plant.controller.wait_line(r"failsafe: no state for 100 ms", timeout=2.0)
+        plant.send(plant.state(20))  # the states come back: so do the commands
+        v, _ = plant.answer()
         assert v[0] == wire.sim_time_usec(0.04)
         assert v[18] & wire.ARMED
-        controller.wait_line("states are back")
-        took = controller.stop(signal.SIGTERM)
+        plant.controller.wait_line("states are back")
+        took = plant.controller.stop(signal.SIGTERM)
     assert took < STOP_BOUND_S
-    summary = controller.summary()
+    summary = plant.controller.summary()
     assert summary["failsafes"] == "1"
     assert summary["states"] == "21"
 
@@ -359,90 +334,42 @@ def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons):
 def test_impossible_and_reordered_states_do_not_disturb_the_controller(daemons):
     """A valid-CRC HIL_STATE_QUATERNION with a zero quaternion is invalid input, an older
     state (a reordered datagram) is stale: both are counted and ignored, the flight goes on."""
-    ltp = LocalTangentPlane()
-    mav = wire.new_mavlink(1, 25)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        s.settimeout(5.0)
-        controller = daemons(
-            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
-        )
-        _, address = s.recvfrom(4096)
-        decoder = wire.Decoder(wire.new_mavlink(1, 25))
-
-        def send_state(k: int) -> None:
-            state = VehicleState(k * 0.002, (0.0, 0.0, 1.0), (0, 0, 0), (0, 0, 0), (0, 0, 0))
-            s.sendto(wire.encode_hil_state(mav, ltp, state, (0, 0, 9.8)), address)
-
-        def answer() -> tuple | None:
-            try:
-                while True:
-                    for kind, v, _ in decoder.feed(s.recv(4096)):
-                        if kind is wire.HIL_ACTUATOR_CONTROLS:
-                            return v
-            except TimeoutError:
-                return None
-
+    with FakePlant(daemons) as plant:
         for k in range(10):
-            send_state(k)
-            assert answer()[0] == wire.sim_time_usec(k * 0.002)
-        zero_q = mav.hil_state_quaternion_encode(
+            plant.send(plant.state(k))
+            assert plant.answer()[0][0] == wire.sim_time_usec(k * 0.002)
+        zero_q = plant.mav.hil_state_quaternion_encode(
             wire.sim_time_usec(0.02),
-            [0.0, 0.0, 0.0, 0.0],
+            [0.0] * 4,
             0,
             0,
             0,
             473977420,
             85455940,
             489000,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
+            *(0,) * 7,
             -1000,
         )
-        s.sendto(zero_q.pack(mav), address)
-        send_state(5)  # 10 ms older than the last
-        s.settimeout(0.3)
-        assert answer() is None  # neither is answered
-        s.settimeout(5.0)
-        send_state(10)
-        assert answer()[0] == wire.sim_time_usec(0.02)
-        controller.stop(signal.SIGTERM)
-    summary = controller.summary()
+        plant.send(zero_q.pack(plant.mav))
+        plant.send(plant.state(5))  # 10 ms older than the last
+        assert plant.answer(timeout=0.3) is None  # neither is answered
+        plant.send(plant.state(10))
+        assert plant.answer()[0][0] == wire.sim_time_usec(0.02)
+        plant.controller.stop(signal.SIGTERM)
+    summary = plant.controller.summary()
     assert (summary["invalid"], summary["stale"], summary["restarts"]) == ("1", "1", "0")
     assert summary["steps"] == "11"
 
 
 def test_repeated_state_is_answered_again_without_a_new_step(daemons):
-    ltp = LocalTangentPlane()
-    mav = wire.new_mavlink(1, 25)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        s.settimeout(5.0)
-        controller = daemons(
-            "controller", "--plant", f"udpout:127.0.0.1:{s.getsockname()[1]}", "--gcs", "none"
-        )
-        _, address = s.recvfrom(4096)
-        frame = wire.encode_hil_state(
-            mav, ltp, VehicleState(0.0, (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0)), (0, 0, 0)
-        )
-        decoder = wire.Decoder(wire.new_mavlink(1, 25))
-
-        def answer() -> bytes:
-            s.sendto(frame, address)
-            while True:
-                for kind, _, f in decoder.feed(s.recv(4096)):
-                    if kind is wire.HIL_ACTUATOR_CONTROLS:
-                        return f
-
-        answers = [answer(), answer()]
-        controller.stop(signal.SIGINT)
+    with FakePlant(daemons) as plant:
+        answers = []
+        for _ in range(2):
+            plant.send(plant.state(0))
+            answers.append(plant.answer()[1])
+        plant.controller.stop(signal.SIGINT)
     assert answers[0] == answers[1]  # the same command, byte for byte
-    summary = controller.summary()
+    summary = plant.controller.summary()
     assert (summary["steps"], summary["repeats"]) == ("1", "1")
 
 
