@@ -261,3 +261,24 @@ def test_mixer_with_a_motor_floor_never_reverses_a_torque(vehicle):
         achieved = alloc @ omega**2
         assert np.sign(achieved[1]) == np.sign(roll) or abs(achieved[1]) < 1e-12
         assert abs(achieved[1]) <= abs(roll) + 1e-12
+
+
+def test_mirrored_rotor_commands_give_mirrored_flights(vehicle):
+    """Swapping motors 2 (−y) and 4 (+y) mirrors the flight in the x-z plane: y, roll and
+    yaw change sign, x, z and pitch stay. A mirror image also reverses every rotor's spin,
+    so the check needs no yaw reaction torque and no rotor gyroscopic torque (J_r = 0)."""
+    veh = replace(vehicle, rotor_inertia=0.0)
+    w = veh.hover_omega
+    w2, w4 = 0.99 * w, 1.01 * w
+    w1, w3 = w, w * math.sqrt((w2**2 + w4**2) / w**2 - 1.0)  # ω1² + ω3² = ω2² + ω4²
+    runs = []
+    for cmd in ((w1, w2, w3, w4), (w1, w4, w3, w2)):
+        plant = Quadrotor(veh, DT)
+        plant.reset(omega=(w,) * 4)
+        for _ in range(250):
+            plant.step(cmd)
+        runs.append(np.array(plant.x))
+    a, b = runs
+    mirror = np.array([-1, 1, -1, -1, 1, -1, 1, -1, 1, 1, -1, 1])  # φ θ ψ p q r x y z vx vy vz
+    assert abs(a[7]) > 0.01 and abs(a[6]) > 1e-4  # it moved sideways and forwards
+    np.testing.assert_allclose(b, mirror * a, rtol=1e-9, atol=1e-12)
