@@ -35,11 +35,13 @@ from bridge.link import Link
 from plant.disturbances import for_scenario
 from plant.dynamics import Quadrotor
 from quadctl.params import VehicleParams
+from quadctl.record import TruthRecorder
 
 PLANT_PORT = 4560
 COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
 RECV_TIMEOUT_S = 0.02  # bounds the reaction to a stop signal
 RESEND_S = 0.05  # lockstep: repeat an unanswered state after this long
+TRUTH_OPEN_ENDED_S = 600.0  # an open-ended run keeps the last 5 to 10 minutes of truth
 STALE_S = 0.2  # real time: an older command means motors off (simulated seconds)
 SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
 SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
@@ -66,6 +68,7 @@ class PlantSettings:
     home: Home = DEFAULT_HOME
     system: int = 1
     spin: float = SPIN_S  # real time: busy-wait before each deadline, s
+    out: str | None = None  # write the true state of every step here (plant.npz) on exit
 
 
 def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
@@ -135,6 +138,12 @@ class PlantDaemon:
         self._next_heartbeat = 0.0
         self._flag_warned = False
         self._started = time.perf_counter()
+        self.truth: TruthRecorder | None = None
+        if settings.out is not None:
+            open_ended = settings.duration is None
+            self.truth = TruthRecorder(
+                round(TRUTH_OPEN_ENDED_S * settings.rate) if open_ended else None
+            )
 
     # --- messages -------------------------------------------------------------------------
 
@@ -194,6 +203,8 @@ class PlantDaemon:
     def _send_state(self) -> None:
         plant = self.plant
         state = plant.state()
+        if self.truth is not None:
+            self.truth.append(state)
         self._frame = self._encode(self.mav, self.ltp, state, specific_force(plant))
         self._awaited = wire.sim_time_usec(state.t)
         self._answered = False
@@ -334,6 +345,9 @@ class PlantDaemon:
         finally:
             self.link.close()
             print(self.summary(), file=sys.stderr, flush=True)
+            if self.truth is not None and len(self.truth):
+                path = self.truth.save(cfg.out)
+                print(f"plant: true states written to {path}", file=sys.stderr, flush=True)
         return 0
 
     def _request_stop(self, signum, frame) -> None:

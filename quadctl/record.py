@@ -86,6 +86,63 @@ class Recorder:
         return target
 
 
+TRUTH_FILE = "plant.npz"
+TRUTH_COLUMNS = ("t", "position", "velocity", "attitude", "rates")
+_TRUTH_WIDTH = 13
+
+
+class TruthRecorder:
+    """The plant's side: its true state at every state it sends (one row per step)."""
+
+    def __init__(self, max_rows: int | None = None) -> None:
+        self._data = array("d")
+        self._cap = None if max_rows is None else max_rows * _TRUTH_WIDTH
+        self._last_t: float | None = None
+
+    def __len__(self) -> int:
+        return len(self._data) // _TRUTH_WIDTH
+
+    def append(self, state: VehicleState) -> None:
+        if state.t == self._last_t:  # a state sent again: already recorded
+            return
+        self._last_t = state.t
+        data = self._data
+        data.extend((state.t, *state.position, *state.velocity, *state.attitude, *state.rates))
+        if self._cap is not None and len(data) > self._cap:
+            keep = (self._cap // _TRUTH_WIDTH // 2) * _TRUTH_WIDTH
+            del data[: len(data) - keep]
+
+    def save(self, directory: Path | str) -> Path:
+        table = np.frombuffer(self._data, dtype=float).reshape(-1, _TRUTH_WIDTH)
+        path = Path(directory)
+        path.mkdir(parents=True, exist_ok=True)
+        target = path / TRUTH_FILE
+        np.savez_compressed(
+            target,
+            t=table[:, 0],
+            position=table[:, 1:4],
+            velocity=table[:, 4:7],
+            attitude=table[:, 7:10],
+            rates=table[:, 10:13],
+        )
+        return target
+
+
+def with_truth(rec: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict:
+    """The controller's record with the plant's true state in place of what the controller
+    measured, for the steps both have (matched on the µs time stamp of the MAVLink state)."""
+    rec_us = np.round(rec["t"] * 1e6).astype(np.int64)
+    truth_us = np.round(truth["t"] * 1e6).astype(np.int64)
+    _, i_rec, i_truth = np.intersect1d(rec_us, truth_us, return_indices=True)
+    merged = {
+        k: v[i_rec] if isinstance(v, np.ndarray) and v.shape[:1] == rec_us.shape else v
+        for k, v in rec.items()
+    }
+    for name in TRUTH_COLUMNS:
+        merged[name] = truth[name][i_truth]
+    return merged
+
+
 def load(directory: Path | str) -> dict[str, np.ndarray]:
     """Columns of a saved record; `meta_*` entries hold the run's settings."""
     path = Path(directory)

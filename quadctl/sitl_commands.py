@@ -178,6 +178,7 @@ def cmd_plant(args) -> int:
         home=_home(args),
         system=1 + args.instance,
         spin=_spin(args),
+        out=args.out,
     )
     try:
         spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
@@ -233,6 +234,9 @@ def _add_plant(sub) -> None:
     add_vehicle_file(p)
     add_substeps(p)
     _add_home(p)
+    p.add_argument(
+        "--out", metavar="DIR", help="write the true state of every step here (plant.npz) on exit"
+    )
     p.set_defaults(func=cmd_plant)
 
 

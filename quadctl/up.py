@@ -19,6 +19,8 @@ import time
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from quadctl.cli import UsageError, emit_metrics
 
 PLANT_PORT = 4560
@@ -26,6 +28,7 @@ START_TIMEOUT_S = 10.0
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
 TLOG_FILE = "flight.tlog"
+CONTROLLER_RECORD_FILE = "controller_record.npz"
 
 
 def _udp_port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
@@ -127,6 +130,8 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         args.state_message,
         "--substeps",
         str(args.substeps),
+        "--out",
+        str(out),
         *common,
         *duration,
     ]
@@ -154,6 +159,27 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         plant += ["--realtime", "--speed-factor", repr(args.speed_factor or 1.0)]
         controller += ["--realtime"]
     return plant, controller
+
+
+def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
+    """Metrics of what the vehicle did: the controller's record (reference, commands) with
+    the plant's true states, saved as the run's record.npz; the controller's own record
+    (its estimate of the state) is kept as controller_record.npz. Falls back to the
+    controller's metrics when the plant wrote no truth."""
+    from quadctl.metrics import flight_metrics
+    from quadctl.record import RECORD_FILE, TRUTH_FILE, load, with_truth
+
+    if not (out / TRUTH_FILE).is_file() or not (out / RECORD_FILE).is_file():
+        return controller_metrics
+    seen = (out / RECORD_FILE).rename(out / CONTROLLER_RECORD_FILE)
+    merged = with_truth(load(seen), load(out / TRUTH_FILE))
+    if len(merged["t"]) < 2:
+        return controller_metrics
+    np.savez_compressed(out / RECORD_FILE, **merged)
+    metrics = flight_metrics(merged, float(merged["meta_dt"]))
+    for key in ("wall_time_s", "realtime_factor"):
+        metrics[key] = controller_metrics.get(key)
+    return metrics
 
 
 def realtime(args) -> bool:
@@ -198,15 +224,17 @@ def fly_up(args) -> int:
             signal.signal(signal.SIGTERM, previous)
     stdout = procs[1].stdout.read() if len(procs) > 1 and procs[1].stdout else ""
     statuses = [p.returncode for p in procs]
-    metrics = json.loads(stdout) if stdout.strip() else None
-    if metrics is None:
+    controller_metrics = json.loads(stdout) if stdout.strip() else None
+    if controller_metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1
+    metrics = _truth_metrics(out, controller_metrics)
     from quadctl.report import draw_report
 
     plots = draw_report(out)
     print(
-        f"up: record, {TLOG_FILE} and {len(plots)} plots written to {out}",
+        f"up: record (true states from the plant), {TLOG_FILE} and {len(plots)} plots "
+        f"written to {out}",
         file=sys.stderr,
     )
     mode = f"real time x{args.speed_factor or 1.0:g}" if realtime(args) else "lockstep"

@@ -25,8 +25,9 @@ from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_plant
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
+from quadctl.metrics import flight_metrics
 from quadctl.params import load_gains, load_vehicle
-from quadctl.record import load
+from quadctl.record import TRUTH_FILE, load, with_truth
 from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import VehicleState
 
@@ -42,6 +43,10 @@ OVERSHOOT_TOL = 0.005  # fraction of the initial z error
 PEAK_TOL_M = (0.004, 0.004, 0.0015)
 RMS_TOL_M = (0.001, 0.001, 0.001)
 SATURATION_TOL_S = 0.05
+# The same flight judged by the plant's true states: peak error after 10 s [1.7, 1.5, 1.1]
+# mm vs offline [0.4, 0.2, 0.3] mm, RMS within 0.4 mm.
+TRUTH_PEAK_TOL_M = (0.003, 0.003, 0.0015)
+TRUTH_RMS_TOL_M = (0.0005, 0.0005, 0.0008)
 
 
 class Listener:
@@ -81,7 +86,8 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
     port = free_udp_port()
     gcs = Listener()
     try:
-        plant = start_plant(daemons, port, "--duration", "30")
+        truth_dir = tmp_path / "plant"
+        plant = start_plant(daemons, port, "--duration", "30", "--out", str(truth_dir))
         tlog = tmp_path / "flight.tlog"
         controller = daemons(
             "controller",
@@ -118,6 +124,17 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
     assert abs(metrics["motor_saturation_s"] - offline["motor_saturation_s"]) <= SATURATION_TOL_S
     for key, tol in (("peak_error_m", PEAK_TOL_M), ("rms_error_m", RMS_TOL_M)):
         diff = np.abs(np.array(metrics[key]) - np.array(offline[key]))
+        assert (diff <= np.array(tol)).all(), (key, diff)
+
+    # What the vehicle really did (the plant's truth, matched to the controller's steps):
+    # closer still to the offline run, the estimate's own error taken out.
+    truth = with_truth(load(tmp_path), load(truth_dir / TRUTH_FILE))
+    assert len(truth["t"]) == 15000
+    real = flight_metrics(truth, 0.002)
+    assert abs(real["settle_time_s"] - offline["settle_time_s"]) <= SETTLE_TOL_S
+    for key, tol in (("peak_error_m", TRUTH_PEAK_TOL_M), ("rms_error_m", TRUTH_RMS_TOL_M)):
+        diff = np.abs(np.array(real[key]) - np.array(offline[key]))
+        print(f"true {key} difference [x, y, z]: {np.round(diff * 1000, 2).tolist()} mm")
         assert (diff <= np.array(tol)).all(), (key, diff)
 
     ps, cs = plant.summary(), controller.summary()
@@ -447,8 +464,10 @@ def test_up_flies_and_writes_everything(tmp_path):
     metrics = json.loads(res.stdout)
     assert metrics["settle_time_s"] < 1.0
     assert max(metrics["peak_error_m"]) < 0.05
-    for name in ("record.npz", "flight.tlog", "path3d.png"):
+    for name in ("record.npz", "controller_record.npz", "plant.npz", "flight.tlog", "path3d.png"):
         assert (out / name).is_file()
+    record, truth = load(out), load(out / TRUTH_FILE)  # the run's record holds the truth
+    np.testing.assert_array_equal(record["position"], truth["position"][: len(record["t"])])
     assert "plant: summary" in res.stderr and "controller: summary" in res.stderr
 
 
