@@ -98,6 +98,11 @@ def start_plant(daemons, port: int, *args: str) -> Daemon:
     return plant
 
 
+def start_controller(daemons, port: int, *args: str, gcs: str = "none") -> Daemon:
+    """A real controller flying the plant on `port` (telemetry to `gcs`)."""
+    return daemons("controller", "--plant", f"udpout:127.0.0.1:{port}", "--gcs", gcs, *args)
+
+
 class FakePlant:
     """The plant played by a test: a UDP socket that a real `quadctl controller` sends to.
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_plant
+from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_controller, start_plant
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
@@ -89,12 +89,9 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
         truth_dir = tmp_path / "plant"
         plant = start_plant(daemons, port, "--duration", "30", "--out", str(truth_dir))
         tlog = tmp_path / "flight.tlog"
-        controller = daemons(
-            "controller",
-            "--plant",
-            f"udpout:127.0.0.1:{port}",
-            "--gcs",
-            f"udpout:127.0.0.1:{gcs.port}",
+        controller = start_controller(
+            daemons,
+            port,
             "--trajectory",
             "helix",
             "--duration",
@@ -104,6 +101,7 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
             "--out",
             str(tmp_path),
             "--json",
+            gcs=f"udpout:127.0.0.1:{gcs.port}",
         )
         status, out = controller.finish(timeout=120)
         assert status == 0, controller.lines
@@ -170,12 +168,9 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
         daemons, port, "--realtime", "--duration", "3", "--speed-factor", "1", "--scenario", "3"
     )
     tlog = tmp_path / "rt.tlog"
-    controller = daemons(
-        "controller",
-        "--plant",
-        f"udpout:127.0.0.1:{port}",
-        "--gcs",
-        "none",
+    controller = start_controller(
+        daemons,
+        port,
         "--realtime",
         "--duration",
         "3",
@@ -223,12 +218,9 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
 def test_quaternion_state_message_flies(daemons, tmp_path):
     port = free_udp_port()
     plant = start_plant(daemons, port, "--state-message", "quaternion", "--duration", "2")
-    controller = daemons(
-        "controller",
-        "--plant",
-        f"udpout:127.0.0.1:{port}",
-        "--gcs",
-        "none",
+    controller = start_controller(
+        daemons,
+        port,
         "--trajectory",
         "helix",
         "--duration",
@@ -249,12 +241,9 @@ def test_quaternion_state_message_flies(daemons, tmp_path):
 def test_garbage_and_bad_crc_are_counted_and_ignored(daemons):
     port = free_udp_port()
     plant = start_plant(daemons, port, "--duration", "40")
-    controller = daemons(
-        "controller",
-        "--plant",
-        f"udpout:127.0.0.1:{port}",
-        "--gcs",
-        "none",
+    controller = start_controller(
+        daemons,
+        port,
         "--trajectory",
         "hover",
         "--duration",
@@ -425,9 +414,7 @@ def test_second_plant_on_the_same_port_is_refused(daemons):
 def test_signals_stop_both_daemons_mid_flight(daemons, sig):
     port = free_udp_port()
     plant = start_plant(daemons, port, "--realtime")
-    controller = daemons(
-        "controller", "--plant", f"udpout:127.0.0.1:{port}", "--gcs", "none", "--realtime"
-    )
+    controller = start_controller(daemons, port, "--realtime")
     plant.wait_line("plant: controller at")
     time.sleep(0.5)
     took_controller = controller.stop(sig)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from sitl_harness import CLI, free_tcp_port, free_udp_port, start_plant
+from sitl_harness import CLI, free_tcp_port, free_udp_port, start_controller, start_plant
 
 from bridge import schemas
 from bridge.zenoh_link import make_config, open_session
@@ -100,12 +100,9 @@ def flight(daemons, tmp_path):
     port, endpoint = free_udp_port(), f"tcp/127.0.0.1:{free_tcp_port()}"
     start_plant(daemons, port)
     out = tmp_path / "run"
-    controller = daemons(
-        "controller",
-        "--plant",
-        f"udpout:127.0.0.1:{port}",
-        "--gcs",
-        "none",
+    controller = start_controller(
+        daemons,
+        port,
         "--zenoh-endpoint",
         endpoint,
         "--out",
