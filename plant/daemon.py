@@ -36,6 +36,7 @@ from plant.disturbances import for_scenario
 from plant.dynamics import Quadrotor
 from quadctl.params import VehicleParams
 from quadctl.record import TruthRecorder
+from quadctl.state import rotation
 
 PLANT_PORT = 4560
 COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
@@ -78,18 +79,11 @@ def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
         x, plant.wrench(plant.omega), plant.disturbance_inner, plant.disturbance_outer
     )
     ax, ay, az = d[9], d[10], d[11] + plant.vehicle.gravity
-    sphi, cphi = math.sin(x[0]), math.cos(x[0])
-    sth, cth = math.sin(x[1]), math.cos(x[1])
-    spsi, cpsi = math.sin(x[2]), math.cos(x[2])
-    # columns of R = Rz(ψ) Ry(θ) Rx(φ): the body axes in the world frame
-    return (
-        cth * cpsi * ax + cth * spsi * ay - sth * az,
-        (sphi * sth * cpsi - cphi * spsi) * ax
-        + (sphi * sth * spsi + cphi * cpsi) * ay
-        + sphi * cth * az,
-        (cphi * sth * cpsi + sphi * spsi) * ax
-        + (cphi * sth * spsi - sphi * cpsi) * ay
-        + cphi * cth * az,
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
+    return (  # Rᵀ a: the columns of R are the body axes in the world frame
+        r00 * ax + r10 * ay + r20 * az,
+        r01 * ax + r11 * ay + r21 * az,
+        r02 * ax + r12 * ay + r22 * az,
     )
 
 

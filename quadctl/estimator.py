@@ -16,9 +16,7 @@ arrive as floats and pass through unchanged.
 
 from __future__ import annotations
 
-import math
-
-from quadctl.state import Vec3, VehicleState
+from quadctl.state import Vec3, VehicleState, rotation
 
 
 class StateEstimator:
@@ -49,15 +47,12 @@ class StateEstimator:
             vi = v[i] + a[i] * dt
             p[i] = pi + k * (pm[i] - pi)
             v[i] = vi + k * (vm[i] - vi)
-        phi, theta, psi = measured.attitude
-        sf, cf = math.sin(phi), math.cos(phi)
-        st, ct = math.sin(theta), math.cos(theta)
-        sp, cp = math.sin(psi), math.cos(psi)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation(measured.attitude)
         fx, fy, fz = specific_force
-        # a = R(η) f − g z₃, R of section II
+        # a = R(η) f − g z₃
         self._a = (
-            cp * ct * fx + (cp * st * sf - cf * sp) * fy + (cf * cp * st + sf * sp) * fz,
-            ct * sp * fx + (sf * st * sp + cf * cp) * fy + (cf * st * sp - sf * cp) * fz,
-            -st * fx + ct * sf * fy + cf * ct * fz - self.gravity,
+            r00 * fx + r01 * fy + r02 * fz,
+            r10 * fx + r11 * fy + r12 * fz,
+            r20 * fx + r21 * fy + r22 * fz - self.gravity,
         )
         return measured._replace(position=(p[0], p[1], p[2]), velocity=(v[0], v[1], v[2]))

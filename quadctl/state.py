@@ -28,6 +28,22 @@ def wrap_pi(angle: float) -> float:
     return a
 
 
+Matrix3 = tuple[Vec3, Vec3, Vec3]
+
+
+def rotation(attitude: Vec3) -> Matrix3:
+    """R(η) of section II, body → world, as rows: R = Rz(ψ) Ry(θ) Rx(φ)."""
+    phi, theta, psi = attitude
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    return (
+        (cp * ct, cp * st * sf - cf * sp, cf * cp * st + sf * sp),
+        (ct * sp, sf * st * sp + cf * cp, cf * st * sp - sf * cp),
+        (-st, ct * sf, cf * ct),
+    )
+
+
 class VehicleState(NamedTuple):
     """Measured state X = [η, ξ, p, v] of eqs. (1) at simulation time `t`."""
 
