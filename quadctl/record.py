@@ -34,21 +34,45 @@ COLUMNS = {
 }
 
 
-WIDTH = sum(COLUMNS.values())
+class _Table:
+    """Rows of named columns in one flat array of doubles, keeping the most recent
+    `max_rows` (at least half of them) when capped."""
 
+    columns: dict[str, int]
 
-class Recorder:
     def __init__(self, max_rows: int | None = None) -> None:
+        self._width = sum(self.columns.values())
         self._data = array("d")
-        self._cap = None if max_rows is None else max_rows * WIDTH
+        self._cap = None if max_rows is None else max_rows * self._width
         self.dropped = 0  # rows let go by the cap
 
     def __len__(self) -> int:
-        return len(self._data) // WIDTH
+        return len(self._data) // self._width
+
+    def _add(self, row: tuple) -> None:
+        data = self._data
+        data.extend(row)
+        if self._cap is not None and len(data) > self._cap:
+            keep = (self._cap // self._width // 2) * self._width
+            self.dropped += (len(data) - keep) // self._width
+            del data[: len(data) - keep]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        table = np.frombuffer(self._data, dtype=float).reshape(-1, self._width).copy()
+        out, i = {}, 0
+        for name, n in self.columns.items():
+            out[name] = table[:, i] if n == 1 else table[:, i : i + n]
+            i += n
+        return out
+
+
+class Recorder(_Table):
+    """The controller's side: what it saw, the reference and what it commanded."""
+
+    columns = COLUMNS
 
     def append(self, state: VehicleState, ref: Reference, out: ControlOutput) -> None:
-        data = self._data
-        data.extend(
+        self._add(
             (
                 state.t,
                 *state.position,
@@ -64,17 +88,9 @@ class Recorder:
                 float(out.saturated),
             )
         )
-        if self._cap is not None and len(data) > self._cap:
-            keep = (self._cap // WIDTH // 2) * WIDTH
-            self.dropped += (len(data) - keep) // WIDTH
-            del data[: len(data) - keep]
 
     def arrays(self) -> dict[str, np.ndarray]:
-        table = np.frombuffer(self._data, dtype=float).reshape(-1, WIDTH).copy()
-        out, i = {}, 0
-        for name, n in COLUMNS.items():
-            out[name] = table[:, i] if n == 1 else table[:, i : i + n]
-            i += n
+        out = super().arrays()
         out["saturated"] = out["saturated"].astype(bool)
         return out
 
@@ -87,44 +103,29 @@ class Recorder:
 
 
 TRUTH_FILE = "plant.npz"
-TRUTH_COLUMNS = ("t", "position", "velocity", "attitude", "rates")
-_TRUTH_WIDTH = 13
+TRUTH_COLUMNS = {"t": 1, "position": 3, "velocity": 3, "attitude": 3, "rates": 3}
 
 
-class TruthRecorder:
+class TruthRecorder(_Table):
     """The plant's side: its true state at every state it sends (one row per step)."""
 
-    def __init__(self, max_rows: int | None = None) -> None:
-        self._data = array("d")
-        self._cap = None if max_rows is None else max_rows * _TRUTH_WIDTH
-        self._last_t: float | None = None
+    columns = TRUTH_COLUMNS
 
-    def __len__(self) -> int:
-        return len(self._data) // _TRUTH_WIDTH
+    def __init__(self, max_rows: int | None = None) -> None:
+        super().__init__(max_rows)
+        self._last_t: float | None = None
 
     def append(self, state: VehicleState) -> None:
         if state.t == self._last_t:  # a state sent again: already recorded
             return
         self._last_t = state.t
-        data = self._data
-        data.extend((state.t, *state.position, *state.velocity, *state.attitude, *state.rates))
-        if self._cap is not None and len(data) > self._cap:
-            keep = (self._cap // _TRUTH_WIDTH // 2) * _TRUTH_WIDTH
-            del data[: len(data) - keep]
+        self._add((state.t, *state.position, *state.velocity, *state.attitude, *state.rates))
 
     def save(self, directory: Path | str) -> Path:
-        table = np.frombuffer(self._data, dtype=float).reshape(-1, _TRUTH_WIDTH)
         path = Path(directory)
         path.mkdir(parents=True, exist_ok=True)
         target = path / TRUTH_FILE
-        np.savez_compressed(
-            target,
-            t=table[:, 0],
-            position=table[:, 1:4],
-            velocity=table[:, 4:7],
-            attitude=table[:, 7:10],
-            rates=table[:, 10:13],
-        )
+        np.savez_compressed(target, **self.arrays())
         return target
 
 
