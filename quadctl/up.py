@@ -31,7 +31,7 @@ TLOG_FILE = "flight.tlog"
 CONTROLLER_RECORD_FILE = "controller_record.npz"
 
 
-def _udp_port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
+def _port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
     probe = socket.socket(socket.AF_INET, kind)
     try:
         probe.bind((host, port))
@@ -44,10 +44,10 @@ def _udp_port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -
     return True
 
 
-def free_udp_port(preferred: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> int:
+def free_port(preferred: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> int:
     """`preferred` if nobody has bound it, else a port the kernel hands out (UDP, or TCP
     with kind=SOCK_STREAM)."""
-    if _udp_port_free(preferred, host, kind):
+    if _port_free(preferred, host, kind):
         return preferred
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind((host, 0))
@@ -81,7 +81,7 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 def _wait_bound(port: int, plant: subprocess.Popen) -> None:
     deadline = time.monotonic() + START_TIMEOUT_S
-    while _udp_port_free(port):
+    while _port_free(port):
         if plant.poll() is not None:
             raise UsageError(f"the plant exited with status {plant.returncode} before listening")
         if time.monotonic() > deadline:
@@ -101,7 +101,7 @@ def _zenoh_options(args) -> list[str]:
     if endpoint is None:
         from bridge.zenoh_link import DEFAULT_PORT
 
-        port = free_udp_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)
+        port = free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)
         endpoint = f"tcp/127.0.0.1:{port}"
         if port != DEFAULT_PORT:
             print(
@@ -192,7 +192,7 @@ def fly_up(args) -> int:
     """Run the flight of `args` (see `quadctl up --help`); the exit status."""
     out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
-    port = free_udp_port(PLANT_PORT)
+    port = free_port(PLANT_PORT)
     plant_cmd, controller_cmd = _commands(args, port, out)
     procs: list[subprocess.Popen] = []
     interrupted = False
