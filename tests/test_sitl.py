@@ -45,7 +45,7 @@ RMS_TOL_M = (0.001, 0.001, 0.001)
 SATURATION_TOL_S = 0.05
 # The same flight judged by the plant's true states: peak error after 10 s [1.7, 1.5, 1.1]
 # mm vs offline [0.4, 0.2, 0.3] mm, RMS within 0.4 mm.
-TRUTH_PEAK_TOL_M = (0.003, 0.003, 0.0015)
+TRUTH_PEAK_TOL_M = (0.002, 0.002, 0.0015)
 TRUTH_RMS_TOL_M = (0.0005, 0.0005, 0.0008)
 
 
