@@ -144,7 +144,7 @@ def progress_printer(label: str):
 
 
 def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
-    from quadctl.metrics import format_metrics
+    from quadctl.offline.metrics import format_metrics
 
     text = json.dumps(metrics) if as_json else format_metrics(metrics, header)
     try:
@@ -154,8 +154,8 @@ def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from quadctl.report import draw_report
-    from quadctl.simulate import RunSettings, fly_offline
+    from quadctl.offline.report import draw_report
+    from quadctl.offline.simulate import RunSettings, fly_offline
 
     vehicle, gains = load_flight_params(args)
     settings = RunSettings(args.scenario, args.seed, args.duration, args.substeps)
@@ -180,8 +180,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from quadctl.offline.report import draw_report
     from quadctl.record import RECORD_FILE
-    from quadctl.report import draw_report
 
     directory = Path(args.dir)
     if not (directory / RECORD_FILE).is_file():

@@ -245,7 +245,7 @@ def _add_plant(sub) -> None:
 
 def cmd_controller(args) -> int:
     from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError, TlogWriter
-    from quadctl.controller_daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
+    from quadctl.flight.daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
 
     vehicle, gains = load_flight_params(args)
     if args.rate is not None:

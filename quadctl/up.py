@@ -166,7 +166,7 @@ def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
     the plant's true states, saved as the run's record.npz; the controller's own record
     (its estimate of the state) is kept as controller_record.npz. Falls back to the
     controller's metrics when the plant wrote no truth."""
-    from quadctl.metrics import flight_metrics
+    from quadctl.offline.metrics import flight_metrics
     from quadctl.record import RECORD_FILE, TRUTH_FILE, load, with_truth
 
     if not (out / TRUTH_FILE).is_file() or not (out / RECORD_FILE).is_file():
@@ -229,7 +229,7 @@ def fly_up(args) -> int:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1
     metrics = _truth_metrics(out, controller_metrics)
-    from quadctl.report import draw_report
+    from quadctl.offline.report import draw_report
 
     plots = draw_report(out)
     print(

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from quadctl.metrics import METRIC_KEYS
+from quadctl.offline.metrics import METRIC_KEYS
 
 
 def quadctl(*args, timeout=120):

@@ -14,7 +14,7 @@ from bridge.schemas import (
     Waypoint,
     WaypointsCommand,
 )
-from quadctl.commands import ReferenceManager
+from quadctl.flight.references import ReferenceManager
 from quadctl.params import LimitParams
 from quadctl.trajectory import Helix, Hover
 

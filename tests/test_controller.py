@@ -14,8 +14,8 @@ from quadctl.control import CascadedController
 from quadctl.control.attitude import AttitudeController
 from quadctl.control.command_filter import CommandFilter
 from quadctl.control.switching import sgn
+from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import MotorParams, load_gains
-from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import Reference
 
 DT = 0.002

@@ -9,7 +9,7 @@ from bridge.frames import LocalTangentPlane
 from plant.daemon import specific_force
 from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
-from quadctl.estimator import StateEstimator
+from quadctl.flight.estimator import StateEstimator
 from quadctl.trajectory import Helix
 
 

@@ -11,9 +11,9 @@ import pytest
 from bridge.schemas import SetpointCommand
 from plant.daemon import specific_force
 from plant.dynamics import Quadrotor
-from quadctl.flight import FlightComputer
+from quadctl.flight.computer import FlightComputer
+from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
-from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import VehicleState
 
 VEHICLE = load_vehicle()

@@ -25,16 +25,16 @@ from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_controller
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
-from quadctl.metrics import flight_metrics
+from quadctl.offline.metrics import flight_metrics
+from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 from quadctl.record import TRUTH_FILE, load, with_truth
-from quadctl.simulate import RunSettings, fly_offline
 from quadctl.state import VehicleState
 
 STOP_BOUND_S = 1.5  # SPEC: a clean stop within 1 s; the bound leaves room for a loaded CI
 # Lockstep over MAVLink vs the offline run, scenario 1, 30 s, tuned gains. The controller
 # sees positions in degE7 (one step: 7.5 mm east, 11.1 mm north) and mm, velocities in cm/s;
-# its estimator (quadctl.estimator) smooths them, and its record holds that estimate, on
+# its estimator (quadctl.flight.estimator) smooths them, and its record holds that estimate, on
 # top of a true tracking error of ~0.3 mm. Measured on this machine: settle time 0.834 vs
 # 0.832 s, peak error after 10 s [2.6, 2.9, 1.0] mm vs [0.4, 0.2, 0.3] mm, RMS within
 # 0.5 mm, time at a motor limit 0.938 vs 0.936 s (6.8 s without the estimator).

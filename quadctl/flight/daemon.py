@@ -38,9 +38,9 @@ from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
-from quadctl.estimator import StateEstimator
-from quadctl.flight import FlightComputer
-from quadctl.metrics import flight_metrics
+from quadctl.flight.computer import FlightComputer
+from quadctl.flight.estimator import StateEstimator
+from quadctl.offline.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
 from quadctl.state import VehicleState

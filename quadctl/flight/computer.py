@@ -3,15 +3,15 @@
 `FlightComputer` owns the control law (SPEC §2) and the reference source. It anchors the
 initial trajectory on the first state (helix: t0 = that state's time; hover: hold that
 state's position and yaw); commands from zenoh go to its `ReferenceManager`, which switches
-them in without a jump (quadctl.commands). No I/O: the daemon wires transports to it, tests
+them in without a jump (quadctl.flight.references). No I/O: the daemon wires transports to it, tests
 drive it directly.
 """
 
 from __future__ import annotations
 
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
-from quadctl.commands import Done, ReferenceManager
 from quadctl.control import CascadedController, ControlOutput
+from quadctl.flight.references import Done, ReferenceManager
 from quadctl.params import Gains, LimitParams, VehicleParams
 from quadctl.state import Reference, VehicleState
 from quadctl.trajectory import Hover, Trajectory, paper_helix

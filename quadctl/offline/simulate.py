@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from plant.disturbances import for_scenario
 from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
-from quadctl.metrics import flight_metrics
+from quadctl.offline.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
 from quadctl.trajectory import Helix
