@@ -14,8 +14,8 @@ import numpy as np
 
 from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
+from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
-from quadctl.simulate import RunSettings, fly_offline
 from quadctl.trajectory import Helix
 
 
