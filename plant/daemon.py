@@ -70,6 +70,7 @@ class PlantSettings:
     system: int = 1
     spin: float = SPIN_S  # real time: busy-wait before each deadline, s
     out: str | None = None  # write the true state of every step here (plant.npz) on exit
+    accelerometer: bool = True  # False: xacc/yacc/zacc stay 0, as from a plant without one
 
 
 def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
@@ -199,7 +200,8 @@ class PlantDaemon:
         state = plant.state()
         if self.truth is not None:
             self.truth.append(state)
-        self._frame = self._encode(self.mav, self.ltp, state, specific_force(plant))
+        force = specific_force(plant) if self.cfg.accelerometer else (0.0, 0.0, 0.0)
+        self._frame = self._encode(self.mav, self.ltp, state, force)
         self._awaited = wire.sim_time_usec(state.t)
         self._answered = False
         self._sent_at = time.perf_counter()
