@@ -198,11 +198,15 @@ def main() -> None:
             clean = fly(Path(tmp) / "lock_clean", s, [], False)
             lossy = fly(Path(tmp) / "lock_loss", s, ["--loss", "5%"], False)
             same = all(np.array_equal(clean["truth"][k], lossy["truth"][k]) for k in clean["truth"])
+            wall_clean = float(clean["plant"]["wall_s"])
+            wall_lossy = float(lossy["plant"]["wall_s"])
             print(
-                f"\nlockstep {s:g} s through the proxy: clean {clean['wall']:.2f} s wall, "
-                f"5 % loss {lossy['wall']:.2f} s ({lossy['wall'] / clean['wall']:.2f}x, "
-                f"{lossy['plant']['resent']} states resent); true trajectories "
-                f"{'bit-identical' if same else 'DIFFERENT'}"
+                f"\nlockstep {s:g} s through the proxy (the plant's wall time from the first "
+                f"command to the last step): clean {wall_clean:.2f} s, 5 % loss "
+                f"{wall_lossy:.2f} s ({wall_lossy / wall_clean:.2f}x; resent "
+                f"{clean['plant']['resent']} / {lossy['plant']['resent']} states, resend "
+                f"timeout {clean['plant']['resend_ms']} / {lossy['plant']['resend_ms']} ms); "
+                f"true trajectories {'bit-identical' if same else 'DIFFERENT'}"
             )
 
 

@@ -97,16 +97,24 @@ class Link:
 
         A UDP link first polls for `spin` seconds without sleeping: a reply that comes
         within it is picked up without the scheduler's wake-up latency, which on a VM is
-        larger than the whole lockstep exchange. Then it blocks for up to `timeout`."""
+        larger than the whole lockstep exchange. Then it blocks for the rest of `timeout`
+        (the whole call never waits longer than `timeout`)."""
         sock = self._sock
         if sock is not None:
             data = self._recv_now(sock)
-            if data is None and self.spin > 0.0:
+            if data is not None:
+                return data
+            wait = self.timeout
+            if self.spin > 0.0 and wait > 0.0:
                 clock = time.perf_counter
-                end = clock() + self.spin
+                start = clock()
+                end = start + min(self.spin, wait)
                 while data is None and clock() < end:
                     data = self._recv_now(sock)
-            if data is None and select.select((sock,), (), (), self.timeout)[0]:
+                if data is not None:
+                    return data
+                wait -= clock() - start
+            if wait > 0.0 and select.select((sock,), (), (), wait)[0]:
                 data = self._recv_now(sock)
             return data
         fd = self.conn.fd

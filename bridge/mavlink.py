@@ -56,6 +56,7 @@ LOCKSTEP = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 STATE_MESSAGES = {"euler": "HIL_STATE", "quaternion": "HIL_STATE_QUATERNION"}
 # Classes of pymavlink messages, for dispatch by type (BAD_DATA's `id` is 0, as HEARTBEAT's).
 HEARTBEAT = mavlink2.MAVLink_heartbeat_message
+TIMESYNC = mavlink2.MAVLink_timesync_message
 _BAD_DATA = mavlink2.MAVLink_bad_data
 _UNKNOWN = mavlink2.MAVLink_unknown
 
@@ -343,6 +344,30 @@ def encode_telemetry(
                 rad_to_cdeg(yaw),
             ),
         ),
+    )
+
+
+def encode_timesync(mav: mavlink2.MAVLink, tc1: int, ts1: int) -> bytes:
+    """TIMESYNC (#111): a request (tc1 = 0, ts1 = the sender's clock, ns) or its answer
+    (tc1 = the answering side's clock, ns, never 0; ts1 echoed)."""
+    return _pack(mav, mavlink2.MAVLink_timesync_message(tc1, ts1))
+
+
+def encode_link_status(
+    mav: mavlink2.MAVLink, s: VehicleState, loss: float, lost: int, age_p99_ms: float
+) -> tuple[bytes, bytes, bytes]:
+    """The plant link's health for a GCS: SYS_STATUS (drop_rate_comm in c%, errors_comm
+    the states lost; battery unknown) and NAMED_VALUE_FLOAT link_loss (fraction) and
+    link_age (p99 age of a state on arrival, ms)."""
+    ms = int(s.t * 1000.0) & 0xFFFFFFFF
+    drop = max(0, min(10_000, round(loss * 10_000)))
+    status = mavlink2.MAVLink_sys_status_message(
+        0, 0, 0, 0, 0xFFFF, -1, -1, drop, min(lost, 0xFFFF), 0, 0, 0, 0
+    )
+    return (
+        _pack(mav, status),
+        _pack(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_loss", loss)),
+        _pack(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_age", age_p99_ms)),
     )
 
 

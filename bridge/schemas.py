@@ -562,11 +562,14 @@ def encode_state(
     error: Sequence[float],
     mode: str,
     motors: Sequence[float] | None = None,
+    link: Mapping[str, Any] | None = None,
 ) -> bytes:
     """State payload for ``quadctl/<v>/state``.
 
     ``attitude`` is [roll, pitch, yaw], ``setpoint`` the reference position, ``error`` is
-    p^d - p, ``motors`` the 4 rotor speeds (rad/s).  Vectors keep 6 significant digits and
+    p^d - p, ``motors`` the 4 rotor speeds (rad/s), ``link`` the health of the plant link
+    (states_per_s, loss, reordered, duplicates, age_p50_ms, age_p99_ms, ...).  Vectors keep
+    6 significant digits and
     ``t`` is rounded to microseconds; non-finite values are sent as null so the publisher
     never fails and the payload stays valid JSON.
     """
@@ -582,6 +585,8 @@ def encode_state(
     }
     if motors is not None:
         obj["motors"] = _vec_state(motors, "motors", 4)
+    if link is not None:
+        obj["link"] = _sanitize(link)
     return _dumps(obj)
 
 

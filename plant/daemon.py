@@ -5,8 +5,14 @@ first HEARTBEAT or HIL_ACTUATOR_CONTROLS it receives, streams HIL_STATE (or
 HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
 
 - Lockstep (default): send state k, wait for the command whose time_usec echoes it, step one
-  control period. A state left unanswered for `RESEND_S` is sent again (a lost datagram
-  must not stall the run; the controller answers a repeat with the command it already sent).
+  control period. A state left unanswered is sent again (a lost datagram must not stall the
+  run; the controller answers a repeat with the command it already sent) after a timeout
+  that follows the link: `RESEND_RTT_FACTOR` times the p90 of the last round trips, never
+  below `RESEND_FLOOR_S` nor above `RESEND_S`, doubled for each further resend of the same
+  state. A loss then costs about a millisecond, not 50. A resend that comes too early
+  costs nothing but a duplicate (the controller answers it with the command it already
+  computed), so the timeout follows the typical round trip, not its tail: on this VM the
+  p99 is several times the p90 (scheduler wake-ups), and 3 × p99 made a loss cost 6 ms.
 - Real time: step on the wall clock at absolute deadlines (`rate` × speed factor), sleeping
   on the socket in chunks of at most `SLEEP_CHUNK_S` and busy-waiting the last `spin`
   seconds (default `SPIN_S` = 2 ms, the whole period at 500 Hz: a VM can wake a sleeping
@@ -14,8 +20,13 @@ HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
   simulator does; `--spin-ms 0.3` saves the core at 0.46 % missed deadlines). Each tick
   steps with the latest command, then sends the new state; a tick more than half a period
   late counts as a missed deadline. The simulated clock starts with the first command (the
-  plant holds its initial state until a controller answers). A command older than
-  `STALE_S` of simulated time is replaced by motors off, as PX4's Gazebo plugin does.
+  plant holds its initial state until a controller answers). A command stamped earlier
+  than the one in force (reordered on the way) is ignored and counted (`old_commands`).
+  A command that arrived more than `STALE_S` of simulated time ago is replaced by motors
+  off, as PX4's Gazebo plugin does.
+- TIMESYNC requests are answered with the plant's simulated clock (ns): in real time the
+  time of the last state sent plus the time since, so a controller can tell how old
+  every state is and when its commands will act (SPEC §7).
 
 Garbage datagrams and bad-CRC frames are counted and ignored. SIGINT/SIGTERM stop the loop
 within one receive timeout and print a final one-line summary on stderr.
@@ -41,7 +52,11 @@ from quadctl.state import rotation
 PLANT_PORT = 4560
 COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
 RECV_TIMEOUT_S = 0.02  # bounds the reaction to a stop signal
-RESEND_S = 0.05  # lockstep: repeat an unanswered state after this long
+RESEND_S = 0.05  # lockstep: the longest wait before repeating an unanswered state
+RESEND_FLOOR_S = 0.0005  # lockstep: the shortest
+RESEND_INITIAL_S = 0.01  # lockstep: the wait until round trips have been measured
+RESEND_RTT_FACTOR = 4.0  # lockstep: wait this many p90 round trips
+_RTT_SAMPLES = 64  # lockstep: round trips the resend timeout looks at
 TRUTH_OPEN_ENDED_S = 600.0  # an open-ended run keeps the last 5 to 10 minutes of truth
 STALE_S = 0.2  # real time: an older command means motors off (simulated seconds)
 SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
@@ -117,6 +132,8 @@ class PlantDaemon:
         self.commands = 0
         self.unmatched = 0  # lockstep: commands that answer no state being waited on
         self.resent = 0
+        self.old_commands = 0  # real time: stamped earlier than the command in force
+        self.timesyncs = 0
         self.motors_off = 0  # real time: steps run with motors off (no or stale command)
         self.ignored = 0  # valid messages the plant has no use for
         self.latency: list[float] = []  # state sent -> its command received, s
@@ -126,6 +143,9 @@ class PlantDaemon:
         self._peer_known = False
         self._omega = (0.0, 0.0, 0.0, 0.0)
         self._command_t = -math.inf  # simulated time the latest command arrived
+        self._command_us = -1  # real time: the stamp of the command in force
+        self._rtts: list[float] = []  # lockstep: recent round trips without a resend
+        self._resend_after = RESEND_INITIAL_S
         self._awaited = -1  # time_usec of the state waiting for its command
         self._answered = False
         self._frame: bytes | None = None
@@ -146,6 +166,8 @@ class PlantDaemon:
         for kind, m, _ in self.decoder.feed(data):
             if kind is wire.HIL_ACTUATOR_CONTROLS:
                 self._on_command(m)
+            elif kind is wire.TIMESYNC:
+                self._on_timesync(m)
             elif kind is wire.HEARTBEAT:
                 if m.type != wire.mavlink2.MAV_TYPE_GCS and (
                     not self._peer_known or self.link.last_address != self.link.peer
@@ -155,6 +177,18 @@ class PlantDaemon:
                         self.link.send(self._frame)
             else:
                 self.ignored += 1
+
+    def _on_timesync(self, m) -> None:
+        """Answer a request (tc1 = 0) with the simulated clock in ns (never 0: that is a
+        request); answers addressed to someone else are ignored."""
+        if m.tc1 != 0:
+            self.ignored += 1
+            return
+        now = self.plant.t
+        if self.cfg.realtime and self._frame is not None:
+            now += (time.perf_counter() - self._sent_at) * self.cfg.speed_factor
+        self.timesyncs += 1
+        self.link.send(wire.encode_timesync(self.mav, max(1, round(now * 1e9)), m.ts1))
 
     def _set_peer(self) -> None:
         address = self.link.last_address
@@ -184,6 +218,11 @@ class PlantDaemon:
         elif not self.cfg.realtime:
             self.unmatched += 1
             return
+        if self.cfg.realtime:
+            if v[0] <= self._command_us:
+                self.old_commands += 1
+                return
+            self._command_us = v[0]
         self._omega = wire.actuator_command(v, self.omega_max)[0]
         self._command_t = self.plant.t
 
@@ -245,22 +284,37 @@ class PlantDaemon:
         limit = self._step_limit
         return self.stop_requested or (limit is not None and self.steps >= limit)
 
+    def _resend_timeout(self) -> float:
+        """RESEND_RTT_FACTOR × p90 of the recent round trips, within the floor and cap."""
+        rtts = self._rtts
+        if len(rtts) >= _RTT_SAMPLES:
+            p90 = sorted(rtts)[int(0.9 * len(rtts))]
+            self._resend_after = max(RESEND_FLOOR_S, min(RESEND_S, RESEND_RTT_FACTOR * p90))
+            rtts.clear()
+        return self._resend_after
+
     def _run_lockstep(self) -> None:
+        link = self.link
         while not self._done():
             self._send_state()
-            resend = time.perf_counter() + RESEND_S
-            notice = time.perf_counter() + NOTICE_S
+            wait = self._resend_timeout()
+            resend = self._sent_at + wait
+            notice = self._sent_at + NOTICE_S
+            resent = False
             while not self._answered:
                 if self.stop_requested:
                     return
+                link.timeout = max(0.0, min(RECV_TIMEOUT_S, resend - time.perf_counter()))
                 if self._poll():
                     continue
                 now = time.perf_counter()
                 self._heartbeat(now)
                 if now >= resend:
-                    resend = now + RESEND_S
+                    wait = min(RESEND_S, 2.0 * wait)
+                    resend = now + wait
                     self.resent += 1
-                    self.link.send(self._frame)
+                    resent = True
+                    link.send(self._frame)
                 if now >= notice:
                     notice = now + NOTICE_S
                     print(
@@ -269,8 +323,11 @@ class PlantDaemon:
                         file=sys.stderr,
                         flush=True,
                     )
+            if not resent:
+                self._rtts.append(self.latency[-1])
             self._step()
             self._heartbeat(time.perf_counter())
+        link.timeout = RECV_TIMEOUT_S
 
     def _run_realtime(self) -> None:
         period = self.dt / self.cfg.speed_factor
@@ -359,14 +416,18 @@ class PlantDaemon:
             "commands": self.commands,
             "unmatched": self.unmatched,
             "resent": self.resent,
+            "resend_ms": f"{self._resend_after * 1e3:.2f}",
+            "timesyncs": self.timesyncs,
             **self.decoder.counters(),
             "ignored": self.ignored,
         }
         p50, p99 = _percentile(self.latency, 0.5), _percentile(self.latency, 0.99)
+        fields["latency_p90_us"] = f"{(_percentile(self.latency, 0.9) or 0) * 1e6:.1f}"
         if p50 is not None:
             fields["latency_p50_us"] = f"{p50 * 1e6:.1f}"
             fields["latency_p99_us"] = f"{p99 * 1e6:.1f}"
         if self.cfg.realtime:
+            fields["old_commands"] = self.old_commands
             fields["motors_off"] = self.motors_off
             fields["missed"] = self.missed
             fields["reanchored"] = self.reanchored

@@ -30,6 +30,7 @@ PLANT_PORT = 4560
 GCS_URL = "udpout:127.0.0.1:14550"
 STATE_MESSAGE_CHOICES = ("euler", "quaternion")
 TRAJECTORY_CHOICES = ("hover", "helix")
+ESTIMATOR_CHOICES = ("auto", "accelerometer", "model")  # quadctl.flight.estimator
 
 
 def home_point(text: str):
@@ -260,15 +261,17 @@ def cmd_controller(args) -> int:
         gains = dataclasses.replace(gains, control_rate=args.rate)
     from bridge.schemas import DEFAULT_VOLUME
     from bridge.zenoh_link import ZenohConfigError, make_config, open_session
+    from quadctl.flight.computer import EstimatorSettings
 
     settings = ControllerSettings(
         trajectory=args.trajectory,
         duration=args.duration,
         lockstep=not args.realtime,
+        speed_factor=_speed_factor(args),
         home=_home(args),
         system=1 + args.instance,
         vehicle_name=_vehicle_name(args.vehicle),
-        estimator_time_constant=args.estimator_time_constant,
+        estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
     )
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
@@ -386,7 +389,15 @@ def _add_controller(sub) -> None:
     p.add_argument(
         "--realtime",
         action="store_true",
-        help="the plant runs in real time: clear the lockstep flag",
+        help="the plant runs in real time: command at the control rate on this process's "
+        "clock, each command predicted to the moment it acts (default: lockstep, answer "
+        "each state)",
+    )
+    p.add_argument(
+        "--speed-factor",
+        type=positive_float,
+        metavar="F",
+        help="with --realtime: the plant's simulated seconds per wall-clock second (default 1)",
     )
     p.add_argument("--tlog", metavar="FILE", help="write the MAVLink traffic as a .tlog")
     p.add_argument("--out", metavar="DIR", help="write record.npz here on exit")
@@ -395,12 +406,20 @@ def _add_controller(sub) -> None:
     )
     _add_home(p)
     p.add_argument(
+        "--estimator",
+        choices=ESTIMATOR_CHOICES,
+        default="auto",
+        help="what predicts the position and velocity between measurements: the "
+        "accelerometer, the model and the commanded thrust, or auto (default): the "
+        "accelerometer until it is found absent or implausible, then the model",
+    )
+    p.add_argument(
         "--estimator-time-constant",
         type=non_negative_float,
         default=0.05,
         metavar="S",
-        help="complementary filter on the quantised position and velocity, predicted with "
-        "the accelerometer (default 0.05 s; 0 = raw measurements)",
+        help="complementary filter on the quantised position and velocity (default 0.05 s; "
+        "0 = fly on the raw measurements)",
     )
     _add_zenoh(p)
     p.add_argument(

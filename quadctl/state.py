@@ -28,6 +28,22 @@ def wrap_pi(angle: float) -> float:
     return a
 
 
+#: Time stamps on the wire are whole microseconds: two steps closer to one period than
+#: this are one period apart.
+_STAMP_RESOLUTION_S = 0.5e-6
+
+
+def elapsed(t: float, last: float | None, period: float) -> float:
+    """Seconds from the previous step (at `last`) to this one (at `t`), what every
+    integrator and filter of the flight computer advances by (SPEC §7). The first step
+    after a reset (`last` None) and a step one period on, to the stamp resolution, advance
+    exactly `period`, so a flight without gaps integrates as with a fixed period."""
+    if last is None:
+        return period
+    dt = t - last
+    return period if abs(dt - period) < _STAMP_RESOLUTION_S else dt
+
+
 Matrix3 = tuple[Vec3, Vec3, Vec3]
 
 

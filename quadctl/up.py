@@ -156,8 +156,9 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         *_zenoh_options(args),
     ]
     if realtime(args):
-        plant += ["--realtime", "--speed-factor", repr(args.speed_factor or 1.0)]
-        controller += ["--realtime"]
+        speed = ["--speed-factor", repr(args.speed_factor or 1.0)]
+        plant += ["--realtime", *speed]
+        controller += ["--realtime", *speed]
     return plant, controller
 
 

@@ -27,8 +27,8 @@ def test_sgn_boundary_layer_and_literal_sign():
 
 
 def test_command_filter_is_critically_damped_with_consistent_derivatives():
-    f = CommandFilter(bandwidth=40.0, dt=DT)
-    out = [f.step((0.2, -0.1, 0.0)) for _ in range(500)]
+    f = CommandFilter(bandwidth=40.0)
+    out = [f.step((0.2, -0.1, 0.0), DT) for _ in range(500)]
     x = np.array([o[0][0] for o in out])
     xd = np.array([o[1][0] for o in out])
     xdd = np.array([o[2][0] for o in out])
@@ -39,9 +39,9 @@ def test_command_filter_is_critically_damped_with_consistent_derivatives():
 
 
 def test_command_filter_takes_yaw_the_short_way():
-    f = CommandFilter(bandwidth=40.0, dt=DT)
+    f = CommandFilter(bandwidth=40.0)
     f.reset((0.0, 0.0, 3.0))
-    yaw = [f.step((0.0, 0.0, -3.0))[0][2] for _ in range(500)]
+    yaw = [f.step((0.0, 0.0, -3.0), DT)[0][2] for _ in range(500)]
     assert all(y >= 3.0 - 1e-12 for y in yaw)  # moves up through π, not down through 0
     assert math.cos(yaw[-1] - (-3.0)) == pytest.approx(1.0, abs=1e-9)
 

@@ -9,32 +9,37 @@ from bridge.frames import LocalTangentPlane
 from plant.daemon import specific_force
 from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
-from quadctl.flight.estimator import StateEstimator
+from quadctl.flight.estimator import StateEstimator, accelerometer_acceleration
 from quadctl.trajectory import Helix
 
 
 def fly_measured(vehicle, gains, seconds=6.0):
     """Fly the helix on true states; yield (true state, state as HIL_STATE carries it,
-    specific force as HIL_STATE carries it)."""
+    the acceleration since the previous state from the accelerometer of that state, as
+    HIL_STATE carries it)."""
     ctrl = CascadedController(vehicle, gains)
     plant = Quadrotor(vehicle, ctrl.dt)
     ltp, mav, path = LocalTangentPlane(), wire.new_mavlink(1, 1), Helix()
     ctrl.reset(plant.state(), path.sample(0.0))
+    accel = (0.0, 0.0, 0.0)
     for _ in range(round(seconds / ctrl.dt)):
         true = plant.state()
         frame = wire.encode_hil_state(mav, ltp, true, specific_force(plant))
         values = wire.HIL_STATE.unpack(frame)
-        yield true, wire.state_from_hil_state(values, ltp), wire.specific_force_from(values)
+        measured = wire.state_from_hil_state(values, ltp)
+        yield true, measured, accel
+        force = wire.specific_force_from(values)
+        accel = accelerometer_acceleration(measured.attitude, force, vehicle.gravity)
         plant.step(ctrl.step(true, path.sample(true.t)).omega)
 
 
 def test_the_estimate_beats_the_quantised_measurement(vehicle, tuned):
-    est = StateEstimator(1.0 / tuned.control_rate, 0.05, vehicle.gravity)
+    est = StateEstimator(1.0 / tuned.control_rate, 0.05)
     raw_err, est_err, vel_raw, vel_est = [], [], [], []
-    for k, (true, measured, force) in enumerate(fly_measured(vehicle, tuned)):
+    for k, (true, measured, accel) in enumerate(fly_measured(vehicle, tuned)):
         if k == 0:
             est.reset(measured)
-        estimate = est.step(measured, force)
+        estimate = est.step(measured, accel)
         if true.t > 2.0:  # after the move onto the path
             raw_err.append(np.subtract(measured.position, true.position))
             est_err.append(np.subtract(estimate.position, true.position))
@@ -53,13 +58,13 @@ def test_the_estimate_beats_the_quantised_measurement(vehicle, tuned):
 
 def test_the_step_to_step_change_is_smooth(vehicle, tuned):
     """What the outer loop differentiates in effect: no centimetre steps in the estimate."""
-    est = StateEstimator(1.0 / tuned.control_rate, 0.05, vehicle.gravity)
+    est = StateEstimator(1.0 / tuned.control_rate, 0.05)
     raw, smooth = [], []
-    for k, (_true, measured, force) in enumerate(fly_measured(vehicle, tuned, 4.0)):
+    for k, (_true, measured, accel) in enumerate(fly_measured(vehicle, tuned, 4.0)):
         if k == 0:
             est.reset(measured)
         raw.append(measured.position)
-        smooth.append(est.step(measured, force).position)
+        smooth.append(est.step(measured, accel).position)
     jerk_raw = np.abs(np.diff(np.array(raw), 2, axis=0)).max()
     jerk_est = np.abs(np.diff(np.array(smooth), 2, axis=0)).max()
     assert jerk_raw > 5e-3  # a quantisation step of ≈ 1 cm

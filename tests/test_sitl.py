@@ -136,9 +136,14 @@ def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
         assert (diff <= np.array(tol)).all(), (key, diff)
 
     ps, cs = plant.summary(), controller.summary()
-    assert ps["steps"] == cs["steps"] == cs["states"] == "15000"
+    assert ps["steps"] == cs["steps"] == "15000"
+    # a state the plant sent again before its answer came (a slow round trip, above the
+    # adaptive resend timeout) reaches the controller twice and is answered twice
+    assert int(cs["states"]) - int(cs["duplicates"]) == 15000
+    assert int(cs["duplicates"]) == int(ps["resent"]) >= int(ps["unmatched"])
+    assert cs["lost"] == cs["reordered"] == "0"
     assert ps["sim_s"] == "30.000"
-    assert ps["unmatched"] == ps["garbage"] == ps["bad_crc"] == "0"
+    assert ps["garbage"] == ps["bad_crc"] == "0"
     assert cs["failsafes"] == cs["invalid"] == "0"
     assert len(load(tmp_path)["t"]) == 15000
 
@@ -195,6 +200,11 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
     assert summary["motors_off"] == "0"
     assert int(summary["steps"]) == 1500
     assert json.loads(out)["realtime_factor"] == pytest.approx(1.0, abs=0.05)
+    # The controller's clock commands every period, bar one it overslept (a wake-up more
+    # than half a period late on this VM: the command that follows acts for both).
+    commands = int(controller.summary()["steps"])
+    assert 0.95 * 1500 <= commands <= 1500
+    assert int(summary["commands"]) <= commands + 10  # what reached the plant
 
     # mavlogdump.py, pymavlink's own log reader (the module of the installed pymavlink, not
     # whatever `mavlogdump.py` is first on PATH), reads the tlog.
@@ -212,7 +222,7 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
         timeout=60,
     )
     assert res.returncode == 0, res.stderr
-    assert res.stdout.count("HIL_ACTUATOR_CONTROLS") == 1500
+    assert res.stdout.count("HIL_ACTUATOR_CONTROLS") == commands
 
 
 def test_quaternion_state_message_flies(daemons, tmp_path):
@@ -338,10 +348,11 @@ def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons):
 
 
 def test_impossible_and_reordered_states_do_not_disturb_the_controller(daemons):
-    """A valid-CRC HIL_STATE_QUATERNION with a zero quaternion is invalid input, an older
-    state (a reordered datagram) is stale: both are counted and ignored, the flight goes on."""
+    """A valid-CRC HIL_STATE_QUATERNION with a zero quaternion is invalid input, a state
+    older than the newest (a reordered datagram) is late, one seen before is a duplicate: all
+    are counted and ignored, the flight goes on."""
     with FakePlant(daemons) as plant:
-        for k in range(10):
+        for k in (0, 1, 2, 3, 4, 6, 7, 8, 9):  # state 5 is delayed on the link
             plant.send(plant.state(k))
             assert plant.answer()[0][0] == wire.sim_time_usec(k * 0.002)
         zero_q = plant.mav.hil_state_quaternion_encode(
@@ -357,14 +368,16 @@ def test_impossible_and_reordered_states_do_not_disturb_the_controller(daemons):
             -1000,
         )
         plant.send(zero_q.pack(plant.mav))
-        plant.send(plant.state(5))  # 10 ms older than the last
-        assert plant.answer(timeout=0.3) is None  # neither is answered
+        plant.send(plant.state(5))  # 8 ms older than the newest
+        plant.send(plant.state(3))  # again
+        assert plant.answer(timeout=0.3) is None  # none is answered
         plant.send(plant.state(10))
         assert plant.answer()[0][0] == wire.sim_time_usec(0.02)
         plant.controller.stop(signal.SIGTERM)
-    summary = plant.controller.summary()
-    assert (summary["invalid"], summary["stale"], summary["restarts"]) == ("1", "1", "0")
-    assert summary["steps"] == "11"
+    s = plant.controller.summary()
+    assert (s["invalid"], s["reordered"], s["duplicates"], s["restarts"]) == ("1", "1", "1", "0")
+    assert s["lost"] == "0"  # the late state filled its gap
+    assert s["steps"] == "10"
 
 
 def test_repeated_state_is_answered_again_without_a_new_step(daemons):
@@ -376,7 +389,7 @@ def test_repeated_state_is_answered_again_without_a_new_step(daemons):
         plant.controller.stop(signal.SIGINT)
     assert answers[0] == answers[1]  # the same command, byte for byte
     summary = plant.controller.summary()
-    assert (summary["steps"], summary["repeats"]) == ("1", "1")
+    assert (summary["steps"], summary["duplicates"]) == ("1", "1")
 
 
 def test_plant_without_controller_waits_and_says_so(daemons):

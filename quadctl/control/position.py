@@ -31,8 +31,8 @@ from quadctl.state import Reference, VehicleState
 class PositionController:
     """ISMC: (state, reference) → desired roll, pitch, yaw and total thrust u_th."""
 
-    def __init__(self, vehicle: VehicleParams, gains: Gains, dt: float):
-        self.vehicle, self.gains, self.dt = vehicle, gains, dt
+    def __init__(self, vehicle: VehicleParams, gains: Gains):
+        self.vehicle, self.gains = vehicle, gains
         self._drag = tuple(d / vehicle.mass for d in vehicle.translational_drag)
         self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
         self._min_vertical = 0.1 * vehicle.gravity
@@ -53,10 +53,13 @@ class PositionController:
             )
         ]
 
-    def step(self, state: VehicleState, ref: Reference) -> tuple[float, float, float, float]:
+    def step(
+        self, state: VehicleState, ref: Reference, dt: float
+    ) -> tuple[float, float, float, float]:
+        """φ^d, θ^d, ψ^d, u_th; ∫p^e advances by `dt`, the time since the last step."""
         g = self.gains
         a1, a2, beta, width = g.alpha1, g.alpha2, g.beta_outer, g.boundary_outer
-        dt, lim = self.dt, g.integral_limit
+        lim = g.integral_limit
         pos, vel = state.position, state.velocity
         pd, vd, ad = ref.position, ref.velocity, ref.acceleration
         integral = self.integral

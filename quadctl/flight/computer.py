@@ -1,22 +1,59 @@
-"""The controller daemon's pure core: one measured state in, one motor command out.
+"""The controller daemon's pure core: measured states in, motor commands out.
 
-`FlightComputer` owns the control law (SPEC §2) and the reference source. It anchors the
-initial trajectory on the first state (helix: t0 = that state's time; hover: hold that
-state's position and yaw); commands from zenoh go to its `ReferenceManager`, which switches
-them in without a jump (quadctl.flight.references). No I/O: the daemon wires transports to it, tests
+`FlightComputer` owns the state estimate, the control law (SPEC §2), the reference source
+and the commands it has sent. `measure(state, f)` takes each new state in time order (with
+its accelerometer reading f); `command(t)` gives the motor command for plant time t: the
+newest estimate, predicted to t when t is later (`quadctl.flight.predictor`), the reference
+at t and the cascade. In lockstep t is the state's own time; in real time the daemon asks
+for the time its command will act (SPEC §7). Everything advances by the elapsed time
+between the states and commands it is given.
+
+The initial trajectory is anchored on the first state (helix: t0 = that state's time;
+hover: hold that state's position and yaw); zenoh commands go to its `ReferenceManager`,
+which switches them in without a jump. No I/O: the daemon wires transports to it, tests
 drive it directly.
 """
 
 from __future__ import annotations
 
+import collections
+from dataclasses import dataclass
+
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
 from quadctl.control import CascadedController, ControlOutput
+from quadctl.flight.estimator import (
+    ESTIMATOR_SOURCES,
+    AccelerometerCheck,
+    StateEstimator,
+    accelerometer_acceleration,
+)
+from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, ReferenceManager
 from quadctl.params import Gains, LimitParams, VehicleParams
-from quadctl.state import Reference, VehicleState
+from quadctl.state import ZERO3, Reference, Vec3, VehicleState
 from quadctl.trajectory import Hover, Trajectory, paper_helix
 
 INITIAL_TRAJECTORIES = ("helix", "hover")
+#: The translational disturbance seen by the accelerometer (beyond the model) is averaged
+#: over this long before the predictor holds it over its horizon.
+DISTURBANCE_TIME_CONSTANT_S = 0.05
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """`source`: where the estimator's acceleration comes from — the accelerometer, the
+    model and the commanded thrust, or `auto` (the accelerometer, the model once the
+    accelerometer is found absent or implausible). time_constant 0: no estimator, the
+    control law sees the measurements as they are."""
+
+    source: str = "auto"
+    time_constant: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.source not in ESTIMATOR_SOURCES:
+            raise ValueError(f"unknown estimator {self.source!r}")
+        if self.time_constant < 0:
+            raise ValueError("the estimator time constant must be >= 0")
 
 
 def initial_trajectory(kind: str, state: VehicleState, limits: LimitParams) -> Trajectory:
@@ -30,7 +67,7 @@ def initial_trajectory(kind: str, state: VehicleState, limits: LimitParams) -> T
 
 
 class FlightComputer:
-    """`step(state)` once per received state, at the control rate of `gains`."""
+    """measure(state, f) per new state, command(t) per control step."""
 
     def __init__(
         self,
@@ -39,6 +76,7 @@ class FlightComputer:
         initial: str = "hover",
         volume: FlightVolume = DEFAULT_VOLUME,
         lockstep: bool = True,
+        estimator: EstimatorSettings | None = None,
     ):
         if initial not in INITIAL_TRAJECTORIES:
             raise ValueError(f"unknown trajectory {initial!r}")
@@ -46,9 +84,23 @@ class FlightComputer:
         self.volume, self.lockstep = volume, lockstep
         self.law = CascadedController(vehicle, gains)
         self.dt = self.law.dt
+        self.history = CommandHistory()
+        self.predictor = StatePredictor(vehicle, self.dt)
+        self._model = self.predictor.model  # the same equations, for the model acceleration
+        settings = estimator or EstimatorSettings(time_constant=0.0)
+        self.estimator_source = settings.source
+        self.estimator = (
+            StateEstimator(self.dt, settings.time_constant) if settings.time_constant > 0 else None
+        )
+        self.check = AccelerometerCheck(vehicle.gravity) if settings.source == "auto" else None
+        self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
         self.references: ReferenceManager | None = None
         self.reference: Reference | None = None  # the last reference flown
-        self.t: float | None = None  # the time of the last step
+        self.estimate: VehicleState | None = None  # at the newest measurement
+        self.seen: VehicleState | None = None  # what the law was given at the last command
+        self.t: float | None = None  # the time of the last command
+        self.disturbance: Vec3 = ZERO3  # translational, m/s², beyond the model
+        self._last: tuple[VehicleState, Vec3] | None = None  # previous measurement, its f
 
     @property
     def started(self) -> bool:
@@ -64,13 +116,24 @@ class FlightComputer:
         self.references = ReferenceManager(
             first, self.vehicle.limits, self.volume, self.dt, self.lockstep
         )
-        self.law.reset(state, first.sample(state.t))
+        self.history.clear()
+        self._reset_at(state, first.sample(state.t))
 
     def resume(self, state: VehicleState) -> None:
-        """Continue after a gap in the states: same reference, control law reset at `state`
-        (its integrator and command filter cannot bridge lost time)."""
+        """Continue after a gap in the states: same reference, estimate and control law
+        reset at `state` (the integrator and the filters cannot bridge lost time)."""
         assert self.references is not None
-        self.law.reset(state, self.references.active.sample(state.t))
+        self._reset_at(state, self.references.active.sample(state.t))
+
+    def _reset_at(self, state: VehicleState, ref: Reference) -> None:
+        self.law.reset(state, ref)
+        if self.estimator is not None:
+            self.estimator.reset(state)
+        if self.check is not None:
+            self.check.reset()
+        self._last = None
+        self.estimate = None
+        self.disturbance = ZERO3
 
     def submit(self, kind: str, cmd, done: Done) -> None:
         """A decoded zenoh command (any thread); refused until the flight has started."""
@@ -79,13 +142,103 @@ class FlightComputer:
             return
         self.references.submit(kind, cmd, done)
 
-    def step(self, state: VehicleState) -> ControlOutput:
-        """One control period: reference at state.t, then the cascade of Fig. 2."""
+    # --- the state ------------------------------------------------------------------------
+
+    def measure(self, state: VehicleState, specific_force: Vec3 = ZERO3) -> VehicleState:
+        """A new measured state (later than any before) and its accelerometer reading
+        (body FLU, m/s²): the estimate at state.t."""
         if self.references is None:
             self.start(state)
-        ref = self.references.sample(state.t)  # type: ignore[union-attr]
-        self.reference, self.t = ref, state.t
-        return self.law.step(state, ref)
+        last = self._last
+        self._last = (state, specific_force)
+        if self.check is not None and last is not None:
+            self._check_accelerometer(state, specific_force, last[0])
+        if self.estimator is None:
+            estimate = state
+        elif last is None:
+            estimate = self.estimator.step(state, ZERO3)
+        else:
+            estimate = self.estimator.step(state, self._interval_acceleration(last))
+        if not self.lockstep and last is not None and self.estimator_source != "model":
+            self._estimate_disturbance(estimate, specific_force, last[0].t)
+        self.estimate = estimate
+        return estimate
+
+    def _interval_acceleration(self, last: tuple[VehicleState, Vec3]) -> Vec3:
+        """The acceleration from the previous measurement to this one: its accelerometer
+        reading, or the model under the command in force then."""
+        previous, force = last
+        if self.estimator_source == "model":
+            return self._model_acceleration(self.estimate or previous, previous.t)
+        return accelerometer_acceleration(previous.attitude, force, self.vehicle.gravity)
+
+    def _model_acceleration(self, state: VehicleState, t: float) -> Vec3:
+        """v̇ of eqs. (1c)–(1d) at `state` under the command in force at t, no disturbance."""
+        model = self._model
+        (phi, theta, psi), (p, q, r) = state.attitude, state.rates
+        (x, y, z), (vx, vy, vz) = state.position, state.velocity
+        wrench = model.wrench(model.clip(self.history.at(t)))
+        d = model.derivative((phi, theta, psi, p, q, r, x, y, z, vx, vy, vz), wrench, ZERO3, ZERO3)
+        return (d[9], d[10], d[11])
+
+    def _check_accelerometer(
+        self, state: VehicleState, force: Vec3, previous: VehicleState
+    ) -> None:
+        thrust = self._model.wrench(self._model.clip(self.history.at(previous.t)))[0]
+        reason = self.check.check(  # type: ignore[union-attr]
+            state.t,
+            state.velocity,
+            force,
+            accelerometer_acceleration(state.attitude, force, self.vehicle.gravity),
+            thrust / self.vehicle.mass,
+        )
+        if reason is None:
+            return
+        self.check = None  # said once: from now on the model carries the prediction
+        self.estimator_source = "model"
+        self.notices.append(("estimator", f"{reason}; estimating with the model instead"))
+        if self.estimator is not None:
+            self.estimator.reset(state)
+        self.estimate = None
+
+    def _estimate_disturbance(self, estimate: VehicleState, force: Vec3, t_last: float) -> None:
+        """What the accelerometer measures beyond the model, low-passed (real time only:
+        the predictor holds it over its horizon)."""
+        measured = accelerometer_acceleration(estimate.attitude, force, self.vehicle.gravity)
+        model = self._model_acceleration(estimate, t_last)
+        k = min(1.0, self.dt / DISTURBANCE_TIME_CONSTANT_S)
+        d = self.disturbance
+        self.disturbance = (
+            d[0] + k * (measured[0] - model[0] - d[0]),
+            d[1] + k * (measured[1] - model[1] - d[1]),
+            d[2] + k * (measured[2] - model[2] - d[2]),
+        )
+
+    # --- the command ------------------------------------------------------------------------
+
+    def command(self, t: float) -> ControlOutput:
+        """The motor command acting from plant time t (≥ the newest measurement): the
+        estimate predicted to t, the reference at t, then the cascade of Fig. 2."""
+        assert self.references is not None and self.estimate is not None
+        state = self.estimate
+        if t - state.t > 0.5e-6:
+            state = self.predictor.predict(state, t, self.history, self.disturbance)
+        ref = self.references.sample(t)
+        self.reference, self.t, self.seen = ref, t, state
+        out = self.law.step(state, ref)
+        self.history.add(t, out.omega)
+        return out
+
+    def step(self, state: VehicleState, specific_force: Vec3 = ZERO3) -> ControlOutput:
+        """Lockstep: measure `state` and answer it, at its own time."""
+        self.measure(state, specific_force)
+        return self.command(state.t)
+
+    def horizon(self) -> float:
+        """How far the last command was predicted ahead of the newest state, s."""
+        if self.t is None or self.estimate is None:
+            return 0.0
+        return max(0.0, self.t - self.estimate.t)
 
     def close(self) -> None:
         if self.references is not None:

@@ -1,21 +1,28 @@
-"""`quadctl controller`: the control law of SPEC §2 behind MAVLink links (SPEC §4).
+"""`quadctl controller`: the control law of SPEC §2 behind MAVLink links (SPEC §4, §7).
 
-The controller starts the exchange with a HEARTBEAT to the plant, answers every
-HIL_STATE / HIL_STATE_QUATERNION with HIL_ACTUATOR_CONTROLS (time_usec echoed), and sends
-GCS telemetry: HEARTBEAT at 1 Hz, ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at
-`TELEMETRY_HZ` of simulated time. The command goes out first; logging, recording and
-telemetry follow, while the plant integrates.
+The controller starts the exchange with a HEARTBEAT to the plant and answers with
+HIL_ACTUATOR_CONTROLS; it sends GCS telemetry: HEARTBEAT at 1 Hz, ATTITUDE,
+LOCAL_POSITION_NED and GLOBAL_POSITION_INT at `TELEMETRY_HZ` of control steps, and the
+link's health (SYS_STATUS, NAMED_VALUE_FLOAT) at 1 Hz.
 
-- A repeated state (same time_usec, the plant did not get the answer) is answered again
-  with the command already computed: the control law steps once per state.
-- No state for `FAILSAFE_S`: failsafe. Commands stop (they only ever answer states), it is
-  reported on stderr and counted; the heartbeat shows disarmed, MAV_STATE_CRITICAL. When
-  states come back the flight resumes; if simulated time moved on meanwhile, the control
-  law is re-initialised at the new state.
-- States stamped earlier than the last one mean a restarted plant: a new flight begins.
+- Lockstep: every new state is answered at once with the command for its own time
+  (time_usec echoed). A repeated state (the plant did not get the answer) is answered
+  again with the command already computed: the control law steps once per state.
+- Real time: the controller runs its own clock at the control rate (SPEC §7). Each tick
+  takes the newest estimate, predicts it to the plant time its command will act
+  (`LinkClock`: the plant's clock from arrivals and TIMESYNC round trips), computes the
+  command for that time and sends it stamped with it, timed to reach the plant in the
+  middle of that period. A lost state is a longer prediction, not a missing step. Until
+  the clock has `MIN_ARRIVALS` states (the plant's clock starts with the first command)
+  every state is answered at once, as in lockstep.
+- Late (reordered) and duplicated states are counted and ignored; the link's health
+  (states per second, loss, reordering, duplicates, age on arrival) goes to the summary,
+  the zenoh state and the GCS. A state stamped `RESTART_JUMP_US` before the newest is a
+  restarted plant: a new flight begins.
+- No new state for `FAILSAFE_S`: failsafe. Commands stop, it is reported on stderr and
+  counted; the heartbeat shows disarmed, MAV_STATE_CRITICAL. When states come back the
+  estimate and the control law are re-initialised there and the flight resumes.
 - Bad input (garbage, bad CRC, non-finite values) is counted and ignored.
-- Position and velocity go through `StateEstimator` (quantised over MAVLink); the control
-  law, the record and the telemetry see the estimate.
 - Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
   threads and flown through the FlightComputer's ReferenceManager; the state is published
   at `STATE_HZ` of wall-clock time, status events as they happen, and the liveliness token
@@ -24,6 +31,7 @@ telemetry follow, while the plant integrates.
 
 from __future__ import annotations
 
+import collections
 import signal
 import sys
 import time
@@ -38,32 +46,38 @@ from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
-from quadctl.flight.computer import FlightComputer
-from quadctl.flight.estimator import StateEstimator
+from quadctl.flight.computer import EstimatorSettings, FlightComputer
+from quadctl.flight.link_clock import LinkClock, LinkHealth
 from quadctl.offline.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
 from quadctl.state import VehicleState
 
-FAILSAFE_S = 0.1  # wall-clock seconds without a state
+FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 HEARTBEAT_S = 1.0
+LINK_STATUS_S = 1.0
+TIMESYNC_S = 0.1  # real time: a TIMESYNC request to the plant this often
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
-RESTART_JUMP_US = 500_000  # a state this much older than the last: the plant restarted
+RESTART_JUMP_US = 500_000  # a state this much older than the newest: the plant restarted
+MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
+_OUTSTANDING_SYNCS = 32
+DEFAULT_ESTIMATOR = EstimatorSettings()
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
     trajectory: str = "hover"
     duration: float | None = None  # stop after this many simulated seconds
-    lockstep: bool = True  # the HIL_ACTUATOR_CONTROLS flag
+    lockstep: bool = True  # answer each state (else: real time, the controller's clock)
+    speed_factor: float = 1.0  # real time: the plant's simulated seconds per wall second
     home: Home = DEFAULT_HOME
     system: int = 1
-    estimator_time_constant: float = 0.05  # s; 0 = fly on the raw quantised measurements
+    estimator: EstimatorSettings = DEFAULT_ESTIMATOR
     vehicle_name: str = schemas.DEFAULT_VEHICLE
     volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
 
@@ -84,13 +98,6 @@ class ControllerDaemon:
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
         self.fc = self._new_flight(vehicle, gains)
-        self.estimator = (
-            None
-            if settings.estimator_time_constant == 0
-            else StateEstimator(
-                1.0 / gains.control_rate, settings.estimator_time_constant, vehicle.gravity
-            )
-        )
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
         self._next_state_pub = 0.0
@@ -101,29 +108,33 @@ class ControllerDaemon:
         self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
         self.recorder = self._new_recorder()
         self.progress = progress
+        self.clock = LinkClock(self.dt, settings.speed_factor)
+        self.health = LinkHealth(self.dt)
         self._dt_us = wire.sim_time_usec(self.dt)
+        self._rate_warned = False
         self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
         self._per_second = max(1, round(gains.control_rate))
-        self._step_limit = (
-            None if settings.duration is None else round(settings.duration * gains.control_rate)
-        )
         self.stop_requested = False
         self.failsafe = False
         self.steps = 0
-        self.states = 0
-        self.repeats = 0  # repeated states answered with the cached command
-        self.skipped = 0  # states missing from the sequence
         self.invalid = 0  # states with non-finite or impossible values
-        self.stale = 0  # states older than the last one (reordered datagrams)
         self.failsafes = 0
         self.restarts = 0
         self.ignored = 0
-        self._last_us = -1
+        self.beyond_horizon = 0  # real-time ticks with a state too old to predict from
+        self.horizons: collections.deque[float] = collections.deque(maxlen=30_000)
+        self._newest_us = -1  # the newest state's stamp
+        self._answered_us = -1  # lockstep: the state the cached command answers
         self._last_frame = b""
         self._last_state_wall = 0.0
         self._first_wall: float | None = None
+        self._t_first: float | None = None  # the flight's first state time
         self._next_heartbeat = 0.0
-        self._rate_warned = False
+        self._next_link_status = 0.0
+        self._next_timesync = 0.0
+        self._syncs: collections.OrderedDict[int, None] = collections.OrderedDict()
+        self._next_tick: float | None = None  # real time: when the next command leaves
+        self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
         self._to_state = {
             wire.HIL_STATE: wire.state_from_hil_state,
             wire.HIL_STATE_QUATERNION: wire.state_from_hil_state_quaternion,
@@ -136,7 +147,13 @@ class ControllerDaemon:
 
     def _new_flight(self, vehicle: VehicleParams, gains: Gains) -> FlightComputer:
         cfg = self.cfg
-        return FlightComputer(vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep)
+        return FlightComputer(
+            vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator
+        )
+
+    @property
+    def realtime(self) -> bool:
+        return not self.cfg.lockstep
 
     def _on_command(self, kind: str, cmd, done) -> None:
         """A zenoh thread's decoded command (the flight may be replaced meanwhile)."""
@@ -166,8 +183,18 @@ class ControllerDaemon:
                 (pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]),
                 self.fc.mode,
                 out.omega,
+                self.link_health(),
             )
         )
+
+    def link_health(self) -> dict:
+        """The plant link now: the last second's states, loss, reordering, duplicates and
+        ages, and in real time the prediction horizon and the clock's delays."""
+        out = self.health.snapshot()
+        if self.realtime and self.clock.ready:
+            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)
+            out["horizon_ms"] = round(self.fc.horizon() * 1e3, 2)
+        return out
 
     # --- messages -----------------------------------------------------------------------------
 
@@ -176,16 +203,21 @@ class ControllerDaemon:
             convert = self._to_state.get(kind)
             if convert is not None:
                 self._on_state(value, convert, frame, now)
+            elif kind is wire.TIMESYNC:
+                self._on_timesync(value, now)
             else:
                 self.ignored += 1  # heartbeats of the plant among them
 
+    def _on_timesync(self, m, now: float) -> None:
+        """An answer to one of our requests (matched by its echo) feeds the clock."""
+        if m.tc1 != 0 and m.ts1 in self._syncs:
+            del self._syncs[m.ts1]
+            self.clock.on_timesync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
+        else:
+            self.ignored += 1
+
     def _on_state(self, v: tuple, convert, frame: bytes, now: float) -> None:
         t_us = v[0]
-        if t_us == self._last_us:
-            self.repeats += 1
-            self._last_state_wall = now
-            self.plant.send(self._last_frame)
-            return
         if not wire.state_values_finite(v):
             self.invalid += 1
             return
@@ -194,48 +226,91 @@ class ControllerDaemon:
         except (ValueError, ZeroDivisionError, OverflowError):  # e.g. a zero quaternion
             self.invalid += 1
             return
-        self.states += 1
-        fc = self.fc
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
             self.plant.reply_to(self.plant.last_address)
-        fresh = not fc.started
-        if fresh:
-            self._first_wall = now
-        elif t_us < self._last_us - RESTART_JUMP_US:
+        if self.fc.started and t_us < self._newest_us - RESTART_JUMP_US:
             self._restart(state)
-            fresh = True
-        elif t_us < self._last_us:  # a late or duplicated datagram: not a new flight
-            self.stale += 1
+        kind = self.health.on_state(t_us, now)
+        if kind != "new":
+            if kind == "duplicate" and t_us == self._answered_us and self._next_tick is None:
+                # Lockstep, or a real-time plant whose clock waits for its first command:
+                # it did not get our answer.
+                self._last_state_wall = now
+                self.plant.send(self._last_frame)
             return
-        else:
-            gap = t_us - self._last_us
-            if gap != self._dt_us:
-                fresh = self.failsafe  # the estimate cannot bridge lost time either
-                self._gap(gap, state)
+        if self.cfg.lockstep and self._newest_us >= 0:
+            self._check_spacing(t_us - self._newest_us)
+        self._newest_us = t_us
+        fresh = not self.fc.started
+        if fresh:
+            self._first_wall, self._t_first = now, state.t
+        if self.realtime and not fresh:
+            self.clock.on_state(state.t, now)
+            if self.clock.ready:
+                self.health.add_age(max(0.0, self.clock.age(state.t, now)))
         if self.failsafe:
             self._leave_failsafe(state, now)
-        if self.estimator is not None:
-            if fresh:
-                self.estimator.reset(state)
-            state = self.estimator.step(state, wire.specific_force_from(v))
-        fc = self.fc
-        out = fc.step(state)
+        self._last_state_wall = now
+        self.fc.measure(state, wire.specific_force_from(v))
+        self._say_notices()
+        if self.cfg.lockstep or not self.clock.ready:
+            self._answer(state.t, t_us, frame, now)
+        elif self._next_tick is None:
+            self._next_tick = now  # the clock is ready: ticking from now on
+
+    def _check_spacing(self, gap: int) -> None:
+        if gap % self._dt_us and not self._rate_warned:
+            self._rate_warned = True
+            print(
+                f"controller: warning: states are {gap / 1000:g} ms of simulated time apart, "
+                f"the control period is {self._dt_us / 1000:g} ms: --rate must equal the "
+                "plant's",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def _answer(self, t: float, t_us: int, received: bytes, now: float) -> None:
+        """Lockstep, and real time until the clock is ready: the command for the state's
+        own time, echoing its stamp."""
+        out = self.fc.command(t)
         command = wire.encode_actuator_controls(
             self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
         )
         self.plant.send(command)
         # --- off the critical path: the plant is integrating now
-        self._last_us, self._last_frame, self._last_state_wall = t_us, command, now
-        self._after_step(frame, state, out, command)
-        if self.zenoh is not None:
-            self._publish(state, out, now)
+        self._answered_us, self._last_frame = t_us, command
+        self._after_step(received, out, command, now)
+
+    def _tick(self, now: float) -> None:
+        """Real time: the command for the period it will act in, predicted to it."""
+        fc, clock = self.fc, self.clock
+        newest = fc.estimate.t
+        t = clock.acting_time(now + self._compute_s, newest)
+        if fc.t is not None and t < fc.t + 0.5 * self.dt:
+            t = fc.t + self.dt  # one command per period, in order
+        if t - newest > MAX_HORIZON_S:
+            self.beyond_horizon += 1
+            self._next_tick = clock.send_time(t + self.dt) - self._compute_s
+            return
+        out = fc.command(t)
+        command = wire.encode_actuator_controls(
+            self.mav, wire.sim_time_usec(t), out.omega, self.omega_max, True, False
+        )
+        self.plant.send(command)
+        sent = time.perf_counter()
+        self._compute_s += 0.05 * ((sent - now) - self._compute_s)
+        self.horizons.append(t - newest)
+        self._next_tick = clock.send_time(t + self.dt) - self._compute_s
+        self._after_step(None, out, command, now)
 
     def _after_step(
-        self, received: bytes, state: VehicleState, out: ControlOutput, sent: bytes
+        self, received: bytes | None, out: ControlOutput, sent: bytes, now: float
     ) -> None:
+        state = self.fc.seen
         tlog = self.tlog
         if tlog is not None:
-            tlog.write(received)
+            if received is not None:
+                tlog.write(received)
             tlog.write(sent)
         self.recorder.append(state, self.fc.reference, out)  # type: ignore[arg-type]
         self.steps += 1
@@ -245,26 +320,22 @@ class ControllerDaemon:
                 self.gcs.send(f)
                 if tlog is not None:
                     tlog.write(f)
-        limit = self._step_limit
-        if self.progress is not None and limit is not None and k % self._per_second == 0:
-            self.progress(min(k, limit) * self.dt, limit * self.dt)
-        if limit is not None and k >= limit:
+        flown = self.fc.t - self._t_first + self.dt
+        duration = self.cfg.duration
+        if self.progress is not None and duration is not None and k % self._per_second == 0:
+            self.progress(min(flown, duration), duration)
+        if duration is not None and flown >= duration - 0.5 * self.dt:
             self.stop_requested = True
+        if self.zenoh is not None:
+            self._publish(state, out, now)
 
-    def _gap(self, gap: int, state: VehicleState) -> None:
-        if self.failsafe:
-            self.fc.resume(state)
-        if gap > 0 and gap % self._dt_us == 0:
-            self.skipped += gap // self._dt_us - 1
-        elif not self._rate_warned:
-            self._rate_warned = True
-            print(
-                f"controller: warning: states are {gap / 1000:g} ms of simulated time apart, "
-                f"the control period is {self._dt_us / 1000:g} ms: --rate must equal the "
-                "plant's",
-                file=sys.stderr,
-                flush=True,
-            )
+    def _say_notices(self) -> None:
+        notices = self.fc.notices
+        while notices:
+            what, text = notices.popleft()
+            print(f"controller: {what}: {text}", file=sys.stderr, flush=True)
+            if self.zenoh is not None:
+                self.zenoh.publish_status(what, reason=text)
 
     def _restart(self, state: VehicleState) -> None:
         self.restarts += 1
@@ -278,31 +349,39 @@ class ControllerDaemon:
         old.close()
         self.recorder = self._new_recorder()
         self.steps = 0
-        self._first_wall = time.perf_counter()
+        self.clock.reset()
+        self.health.restart()
+        self._next_tick = None
+        self._answered_us = -1
+        self._syncs.clear()
 
     def _enter_failsafe(self, now: float) -> None:
         self.failsafe = True
         self.failsafes += 1
+        self._next_tick = None
         print(
             f"controller: failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
-            f"t = {self._last_us / 1e6:.3f} s); not commanding",
+            f"t = {self._newest_us / 1e6:.3f} s); not commanding",
             file=sys.stderr,
             flush=True,
         )
         self._heartbeat(now, force=True)
         if self.zenoh is not None:
             self.zenoh.publish_status(
-                "failsafe", reason="no state from the plant", t=self._last_us / 1e6
+                "failsafe", reason="no state from the plant", t=self._newest_us / 1e6
             )
 
     def _leave_failsafe(self, state: VehicleState, now: float) -> None:
         self.failsafe = False
+        self.fc.resume(state)
         print(
             f"controller: states are back at t = {state.t:.3f} s after "
             f"{now - self._last_state_wall:.2f} s; commanding again",
             file=sys.stderr,
             flush=True,
         )
+
+    # --- periodic messages ----------------------------------------------------------------
 
     def _heartbeat(self, now: float, force: bool = False) -> None:
         if not force and now < self._next_heartbeat:
@@ -322,16 +401,40 @@ class ControllerDaemon:
         if self.tlog is not None:
             self.tlog.write(frame)
 
+    def _link_status(self, now: float) -> None:
+        if self.gcs is None or now < self._next_link_status or self.fc.estimate is None:
+            return
+        self._next_link_status = now + LINK_STATUS_S
+        h = self.health.snapshot()
+        for frame in wire.encode_link_status(
+            self.mav, self.fc.estimate, h["loss"], self.health.lost, h.get("age_p99_ms", 0.0)
+        ):
+            self.gcs.send(frame)
+            if self.tlog is not None:
+                self.tlog.write(frame)
+
+    def _timesync(self, now: float) -> None:
+        """Real time, once the plant's clock runs: ask the plant for its clock."""
+        if now < self._next_timesync or self.clock.arrivals == 0:
+            return
+        self._next_timesync = now + TIMESYNC_S
+        stamp = time.perf_counter_ns()
+        self._syncs[stamp] = None
+        while len(self._syncs) > _OUTSTANDING_SYNCS:
+            self._syncs.popitem(last=False)
+        self.plant.send(wire.encode_timesync(self.mav, 0, stamp))
+
     # --- loop -----------------------------------------------------------------------------------
 
     def run(self) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._request_stop)
         clock = time.perf_counter
-        recv = self.plant.recv
+        plant = self.plant
+        mode = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speed_factor:g}"
         print(
-            f"controller: plant {self.plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
-            f"{1.0 / self.dt:g} Hz, trajectory {self.cfg.trajectory}",
+            f"controller: plant {plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
+            f"{1.0 / self.dt:g} Hz, {mode}, trajectory {self.cfg.trajectory}",
             file=sys.stderr,
             flush=True,
         )
@@ -344,10 +447,20 @@ class ControllerDaemon:
                     self._on_command,
                 )
             while not self.stop_requested:
-                data = recv()
+                tick = self._next_tick
+                plant.timeout = (
+                    RECV_TIMEOUT_S
+                    if tick is None
+                    else min(RECV_TIMEOUT_S, max(0.0, tick - clock()))
+                )
+                data = plant.recv()
                 now = clock()
                 if data is not None:
                     self._handle(data, now)
+                    now = clock()
+                tick = self._next_tick
+                if tick is not None and now >= tick and not self.stop_requested:
+                    self._tick(now)
                 elif (
                     self.fc.started
                     and not self.failsafe
@@ -355,6 +468,9 @@ class ControllerDaemon:
                 ):
                     self._enter_failsafe(now)
                 self._heartbeat(now)
+                self._link_status(now)
+                if self.realtime:
+                    self._timesync(now)
         finally:
             self.fc.close()  # answers the commands not taken, while zenoh can still carry them
             if self.zenoh is not None:
@@ -375,26 +491,34 @@ class ControllerDaemon:
             return None
         m = flight_metrics(self.recorder.arrays(), self.dt)
         wall = self._last_state_wall - (self._first_wall or self._last_state_wall)
-        span = self.steps * self.dt
+        span = self.fc.t - self._t_first + self.dt
         m["wall_time_s"] = wall
         m["realtime_factor"] = span / wall if wall > 0 else None
         return m
 
     def summary(self) -> str:
         """The final line: `controller: summary key=value ...` (tests parse it)."""
+        flown = 0.0 if self.fc.t is None else self.fc.t - self._t_first + self.dt
         fields = {
             "steps": self.steps,
-            "sim_s": f"{self.steps * self.dt:.3f}",
-            "states": self.states,
-            "repeats": self.repeats,
-            "skipped": self.skipped,
+            "sim_s": f"{flown:.3f}",
+            **self.health.totals(),
             "invalid": self.invalid,
-            "stale": self.stale,
             "failsafes": self.failsafes,
             "restarts": self.restarts,
             **self.decoder.counters(),
             "ignored": self.ignored,
         }
+        if self.realtime:
+            fields["beyond_horizon"] = self.beyond_horizon
+            if self.horizons:
+                p50, p99 = np.percentile(np.array(self.horizons) * 1e3, [50, 99])
+                fields["horizon_p50_ms"] = f"{p50:.2f}"
+                fields["horizon_p99_ms"] = f"{p99:.2f}"
+            if self.clock.ready:
+                fields["uplink_ms"] = f"{self.clock.uplink * 1e3:.2f}"
+                fields["clock"] = "timesync" if self.clock.synchronised else "arrivals"
+        fields["estimator"] = self.fc.estimator_source if self.fc.estimator else "none"
         if self.tlog is not None:
             fields["tlog_frames"] = self.tlog.frames
         if self.zenoh is not None:

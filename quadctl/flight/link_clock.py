@@ -1,0 +1,228 @@
+"""The plant's clock seen through the link, and the link's health (SPEC §7).
+
+The plant's simulated clock runs at `speed` simulated seconds per wall-clock second:
+P(w) = s (w − W0) in this process's clock w. The controller never sees W0; it estimates it:
+
+- Arrivals. A state stamped t_s that arrives at w gives w − t_s/s = W0 + d↓, its downlink
+  delay on top of W0. The minimum over a sliding window is W0 plus the shortest delay.
+- TIMESYNC (MAVLink's time synchronisation: a request sent at w₁ is answered with the
+  plant's clock P and received at w₂). The round trip is w₂ − w₁; the sample with the
+  shortest round trip in the window splits it evenly, W0 = (w₁ + w₂)/2 − P/s, as NTP and
+  PX4's timesync do. Without answers (a plant that does not serve TIMESYNC) W0 is taken
+  at the arrival minimum, i.e. the shortest downlink delay is taken as zero.
+- Delays. Each state's age on arrival is d↓ = w − t_s/s − W0. The way back is
+  d↑ = median round trip − median d↓ (without TIMESYNC: the median d↓, a symmetric link).
+
+A command that leaves at w reaches the plant at P = s (w + d↑ − W0); the plant integrates
+each period [T, T + dt] with the newest command that arrived during it, so that command
+acts from T, the last period start before its arrival (`acting_time`). The controller
+aims its commands at the middle of a period (`send_time`), where the jitter of the way
+back has the most room on both sides.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import statistics
+
+MIN_ARRIVALS = 5  # advancing states before the clock is trusted
+ARRIVAL_PHASE = 0.5  # aim commands at this fraction of the plant's period
+_WINDOW_S = 1.0  # the arrival minimum and the TIMESYNC samples look back this far
+_UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
+_DELAYS = 500  # arrivals kept for the medians
+
+
+class LinkClock:
+    """Estimates of W0, the delays each way and the plant's time, from arrivals and
+    TIMESYNC answers; `ready` once `MIN_ARRIVALS` advancing states have arrived."""
+
+    def __init__(self, period: float, speed: float = 1.0):
+        self.period, self.speed = period, speed
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a new flight: the plant restarted)."""
+        self.arrivals = 0
+        self._offsets: collections.deque[float] = collections.deque(maxlen=_DELAYS)
+        self._block_min = math.inf  # the windowed minimum in two half-window blocks
+        self._previous_min = math.inf
+        self._block_start: float | None = None
+        self._syncs: collections.deque[tuple[float, float, float]] = collections.deque()
+        self._next_update = -math.inf
+        self.w0 = math.nan
+        self.uplink = 0.0  # d↑, s
+        self.downlink = 0.0  # median d↓, s
+        self.round_trip: float | None = None  # median TIMESYNC round trip, s
+
+    @property
+    def ready(self) -> bool:
+        return self.arrivals >= MIN_ARRIVALS
+
+    @property
+    def synchronised(self) -> bool:
+        """True while TIMESYNC answers fix W0 (else it rests on the arrival minimum)."""
+        return bool(self._syncs)
+
+    def on_state(self, t: float, wall: float) -> None:
+        """A new state (stamped later than any before) arrived at `wall`."""
+        offset = wall - t / self.speed
+        self.arrivals += 1
+        self._offsets.append(offset)
+        half = 0.5 * _WINDOW_S
+        if self._block_start is None or wall - self._block_start >= half:
+            self._previous_min, self._block_min = self._block_min, offset
+            self._block_start = wall
+        elif offset < self._block_min:
+            self._block_min = offset
+        if wall >= self._next_update:
+            self._update(wall)
+
+    def on_timesync(self, sent: float, plant_time: float, received: float) -> None:
+        """A TIMESYNC answer: request sent at `sent`, the plant's clock in it, received."""
+        rtt = received - sent
+        if rtt < 0:
+            return
+        self._syncs.append((received, rtt, 0.5 * (sent + received) - plant_time / self.speed))
+        self._update(received)
+
+    def age(self, t: float, wall: float) -> float:
+        """How old the state stamped `t` is at `wall`, in plant seconds."""
+        return self.plant_time(wall) - t
+
+    def _update(self, wall: float) -> None:
+        self._next_update = wall + _UPDATE_S
+        syncs = self._syncs
+        while syncs and wall - syncs[0][0] > _WINDOW_S:
+            syncs.popleft()
+        arrival_min = min(self._block_min, self._previous_min)
+        offsets = self._offsets
+        if syncs:
+            self.w0 = min(syncs, key=lambda s: s[1])[2]
+            self.round_trip = statistics.median(s[1] for s in syncs)
+        elif math.isfinite(arrival_min):
+            self.w0 = arrival_min
+        if offsets and math.isfinite(self.w0):
+            self.downlink = max(0.0, statistics.median(offsets) - self.w0)
+            if syncs:
+                self.uplink = max(0.0, self.round_trip - self.downlink)
+            else:
+                self.uplink = self.downlink
+
+    def plant_time(self, wall: float) -> float:
+        """The plant's simulated clock now, P(wall)."""
+        return self.speed * (wall - self.w0)
+
+    def acting_time(self, wall: float, newest: float) -> float:
+        """The period start (on the grid of the state stamped `newest`) from which a
+        command leaving at `wall` acts; never before `newest`."""
+        arrival = self.speed * (wall + self.uplink - self.w0)
+        n = math.floor((arrival - newest) / self.period + 1e-9)
+        return newest + max(0, n) * self.period
+
+    def send_time(self, t: float) -> float:
+        """When a command for the period starting at `t` should leave, to reach the plant
+        at `ARRIVAL_PHASE` of that period."""
+        return self.w0 + (t + ARRIVAL_PHASE * self.period) / self.speed - self.uplink
+
+
+_HEALTH_WINDOW_S = 1.0
+_SEEN = 4096  # stamps remembered to tell duplicates from late arrivals
+_AGES = 30_000  # ages kept for the summary's percentiles (a minute at 500 Hz)
+
+
+class LinkHealth:
+    """What arrived and how old it was: the link quality shown in the summary, the zenoh
+    state and the GCS telemetry. `on_state` classifies each valid state by its stamp."""
+
+    def __init__(self, period: float):
+        self.period = period
+        self.received = 0  # valid states, duplicates included
+        self.duplicates = 0  # a stamp seen before (a resend or a duplicated datagram)
+        self.reordered = 0  # older than the newest, not seen before: arrived late
+        self.lost = 0  # stamps skipped over by the newest and not (yet) arrived
+        self._newest_us: int | None = None
+        self._seen: collections.deque[int] = collections.deque(maxlen=_SEEN)
+        self._seen_set: set[int] = set()
+        self._ages: collections.deque[float] = collections.deque(maxlen=_AGES)
+        self._window: collections.deque[tuple[float, int, int, int, int]] = collections.deque()
+
+    def on_state(self, t_us: int, wall: float) -> str:
+        """'new', 'duplicate' or 'reordered' for a state stamped t_us arriving at `wall`."""
+        self.received += 1
+        if t_us in self._seen_set:
+            self.duplicates += 1
+            kind = "duplicate"
+        else:
+            if len(self._seen) == self._seen.maxlen:
+                self._seen_set.discard(self._seen[0])
+            self._seen.append(t_us)
+            self._seen_set.add(t_us)
+            newest = self._newest_us
+            if newest is None or t_us > newest:
+                if newest is not None:
+                    self.lost += max(0, round((t_us - newest) / (self.period * 1e6)) - 1)
+                self._newest_us = t_us
+                kind = "new"
+            else:
+                self.reordered += 1
+                self.lost = max(0, self.lost - 1)
+                kind = "reordered"
+        window = self._window
+        window.append((wall, self.received, self.duplicates, self.reordered, self.lost))
+        while wall - window[0][0] > _HEALTH_WINDOW_S:
+            window.popleft()
+        return kind
+
+    def add_age(self, age: float) -> None:
+        self._ages.append(age)
+
+    def restart(self) -> None:
+        """The plant's time went back: a new stamp sequence."""
+        self._newest_us = None
+        self._seen.clear()
+        self._seen_set.clear()
+
+    def snapshot(self) -> dict:
+        """The last second: states per second, loss, reordered and duplicated states,
+        age on arrival p50/p99 (ms, of the last 500 states)."""
+        window = self._window
+        if len(window) < 2:
+            return {"states_per_s": 0.0, "loss": 0.0, "reordered": 0, "duplicates": 0}
+        (w0, n0, d0, r0, l0), (w1, n1, d1, r1, l1) = window[0], window[-1]
+        span = max(w1 - w0, 1e-9)
+        unique = (n1 - n0) - (d1 - d0)
+        lost = l1 - l0
+        out = {
+            "states_per_s": round((n1 - n0) / span, 1),
+            "loss": round(max(0, lost) / max(1, unique + max(0, lost)), 4),
+            "reordered": r1 - r0,
+            "duplicates": d1 - d0,
+        }
+        ages = list(self._ages)[-500:]
+        if ages:
+            out.update(_age_percentiles(ages))
+        return out
+
+    def totals(self) -> dict:
+        """The whole flight, for the summary line."""
+        unique = self.received - self.duplicates
+        out = {
+            "states": self.received,
+            "lost": self.lost,
+            "loss": f"{self.lost / max(1, unique + self.lost):.4f}",
+            "reordered": self.reordered,
+            "duplicates": self.duplicates,
+        }
+        if self._ages:
+            out.update(_age_percentiles(list(self._ages)))
+        return out
+
+
+def _age_percentiles(ages: list[float]) -> dict:
+    ordered = sorted(ages)
+    n = len(ordered)
+    return {
+        "age_p50_ms": round(ordered[n // 2] * 1e3, 2),
+        "age_p99_ms": round(ordered[min(n - 1, int(0.99 * n))] * 1e3, 2),
+    }
