@@ -13,7 +13,39 @@ import sys
 import threading
 import time
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 CLI = [sys.executable, "-m", "quadctl"]
+
+
+class Listener:
+    """A plain pymavlink UDP listener (a GCS) on a free port, collecting in the background."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.port = self.sock.getsockname()[1]
+        self.messages: list = []
+        self._stop = threading.Event()
+        self._mav = mavlink2.MAVLink(None)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except TimeoutError:
+                continue
+            msgs = self._mav.parse_buffer(data) or []
+            self.messages.extend(msgs)
+
+    def close(self) -> list:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+        return self.messages
 
 
 def free_udp_port() -> int:

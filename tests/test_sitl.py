@@ -13,7 +13,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,7 +20,15 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
-from sitl_harness import CLI, Daemon, FakePlant, free_udp_port, start_controller, start_plant
+from sitl_harness import (
+    CLI,
+    Daemon,
+    FakePlant,
+    Listener,
+    free_udp_port,
+    start_controller,
+    start_plant,
+)
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
@@ -47,36 +54,6 @@ SATURATION_TOL_S = 0.05
 # mm vs offline [0.4, 0.2, 0.3] mm, RMS within 0.4 mm.
 TRUTH_PEAK_TOL_M = (0.002, 0.002, 0.0015)
 TRUTH_RMS_TOL_M = (0.0005, 0.0005, 0.0008)
-
-
-class Listener:
-    """A plain pymavlink UDP listener (a GCS) on a free port, collecting in the background."""
-
-    def __init__(self):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.1)
-        self.port = self.sock.getsockname()[1]
-        self.messages: list = []
-        self._stop = threading.Event()
-        self._mav = mavlink2.MAVLink(None)
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.sock.recv(65535)
-            except TimeoutError:
-                continue
-            msgs = self._mav.parse_buffer(data) or []
-            self.messages.extend(msgs)
-
-    def close(self) -> list:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
-        return self.messages
 
 
 # --- flights ---------------------------------------------------------------------------------

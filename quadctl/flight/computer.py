@@ -92,7 +92,11 @@ class FlightComputer:
         self.estimator = (
             StateEstimator(self.dt, settings.time_constant) if settings.time_constant > 0 else None
         )
-        self.check = AccelerometerCheck(vehicle.gravity) if settings.source == "auto" else None
+        self.check = (
+            AccelerometerCheck(vehicle.gravity, settings.time_constant)
+            if settings.source == "auto" and self.estimator is not None
+            else None
+        )
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
         self.references: ReferenceManager | None = None
         self.reference: Reference | None = None  # the last reference flown
@@ -100,7 +104,8 @@ class FlightComputer:
         self.seen: VehicleState | None = None  # what the law was given at the last command
         self.t: float | None = None  # the time of the last command
         self.disturbance: Vec3 = ZERO3  # translational, m/s², beyond the model
-        self._last: tuple[VehicleState, Vec3] | None = None  # previous measurement, its f
+        # the previous measurement and the world acceleration its accelerometer gave
+        self._last: tuple[VehicleState, Vec3] | None = None
 
     @property
     def started(self) -> bool:
@@ -150,27 +155,30 @@ class FlightComputer:
         if self.references is None:
             self.start(state)
         last = self._last
-        self._last = (state, specific_force)
-        if self.check is not None and last is not None:
-            self._check_accelerometer(state, specific_force, last[0])
-        if self.estimator is None:
+        model_source = self.estimator_source == "model"
+        accel = (
+            ZERO3
+            if model_source
+            else accelerometer_acceleration(state.attitude, specific_force, self.vehicle.gravity)
+        )
+        self._last = (state, accel)
+        estimator = self.estimator
+        if estimator is None:
             estimate = state
         elif last is None:
-            estimate = self.estimator.step(state, ZERO3)
-        else:
-            estimate = self.estimator.step(state, self._interval_acceleration(last))
+            estimate = estimator.step(state, ZERO3)
+        elif model_source:
+            estimate = estimator.step(
+                state, self._model_acceleration(self.estimate or last[0], last[0].t)
+            )
+        else:  # from the previous measurement on, with the acceleration its accelerometer gave
+            estimate = estimator.step(state, last[1])
+            if self.check is not None:
+                estimate = self._check_accelerometer(state, specific_force, last[0]) or estimate
         if not self.lockstep and last is not None and self.estimator_source != "model":
-            self._estimate_disturbance(estimate, specific_force, last[0].t)
+            self._estimate_disturbance(estimate, accel, last[0].t)
         self.estimate = estimate
         return estimate
-
-    def _interval_acceleration(self, last: tuple[VehicleState, Vec3]) -> Vec3:
-        """The acceleration from the previous measurement to this one: its accelerometer
-        reading, or the model under the command in force then."""
-        previous, force = last
-        if self.estimator_source == "model":
-            return self._model_acceleration(self.estimate or previous, previous.t)
-        return accelerometer_acceleration(previous.attitude, force, self.vehicle.gravity)
 
     def _model_acceleration(self, state: VehicleState, t: float) -> Vec3:
         """v̇ of eqs. (1c)–(1d) at `state` under the command in force at t, no disturbance."""
@@ -183,28 +191,28 @@ class FlightComputer:
 
     def _check_accelerometer(
         self, state: VehicleState, force: Vec3, previous: VehicleState
-    ) -> None:
-        thrust = self._model.wrench(self._model.clip(self.history.at(previous.t)))[0]
-        reason = self.check.check(  # type: ignore[union-attr]
-            state.t,
-            state.velocity,
-            force,
-            accelerometer_acceleration(state.attitude, force, self.vehicle.gravity),
-            thrust / self.vehicle.mass,
-        )
+    ) -> VehicleState | None:
+        """The check of the accelerometer at this state; once it fails, the estimate
+        restarts here on the model (returned)."""
+        check = self.check
+        thrust = None
+        if force == ZERO3:
+            model = self._model
+            thrust = model.wrench(model.clip(self.history.at(previous.t)))[0] / self.vehicle.mass
+        reason = check.reads_zero(thrust) or check.consistent(state.t, self.estimator.innovation)
         if reason is None:
-            return
+            return None
         self.check = None  # said once: from now on the model carries the prediction
         self.estimator_source = "model"
-        self.notices.append(("estimator", f"{reason}; estimating with the model instead"))
-        if self.estimator is not None:
-            self.estimator.reset(state)
-        self.estimate = None
+        self.notices.append(
+            ("estimator", f"at t = {state.t:.3f} s {reason}; estimating with the model instead")
+        )
+        self.estimator.reset(state)
+        return self.estimator.step(state, ZERO3)
 
-    def _estimate_disturbance(self, estimate: VehicleState, force: Vec3, t_last: float) -> None:
-        """What the accelerometer measures beyond the model, low-passed (real time only:
-        the predictor holds it over its horizon)."""
-        measured = accelerometer_acceleration(estimate.attitude, force, self.vehicle.gravity)
+    def _estimate_disturbance(self, estimate: VehicleState, measured: Vec3, t_last: float) -> None:
+        """What the accelerometer measures (`measured`, world frame) beyond the model,
+        low-passed (real time only: the predictor holds it over its horizon)."""
         model = self._model_acceleration(estimate, t_last)
         k = min(1.0, self.dt / DISTURBANCE_TIME_CONSTANT_S)
         d = self.disturbance

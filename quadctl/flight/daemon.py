@@ -238,8 +238,8 @@ class ControllerDaemon:
                 self._last_state_wall = now
                 self.plant.send(self._last_frame)
             return
-        if self.cfg.lockstep and self._newest_us >= 0:
-            self._check_spacing(t_us - self._newest_us)
+        if (t_us - self._newest_us) % self._dt_us and self._newest_us >= 0:
+            self._warn_spacing(t_us - self._newest_us)
         self._newest_us = t_us
         fresh = not self.fc.started
         if fresh:
@@ -252,14 +252,15 @@ class ControllerDaemon:
             self._leave_failsafe(state, now)
         self._last_state_wall = now
         self.fc.measure(state, wire.specific_force_from(v))
-        self._say_notices()
+        if self.fc.notices:
+            self._say_notices()
         if self.cfg.lockstep or not self.clock.ready:
             self._answer(state.t, t_us, frame, now)
         elif self._next_tick is None:
             self._next_tick = now  # the clock is ready: ticking from now on
 
-    def _check_spacing(self, gap: int) -> None:
-        if gap % self._dt_us and not self._rate_warned:
+    def _warn_spacing(self, gap: int) -> None:
+        if not self._rate_warned:
             self._rate_warned = True
             print(
                 f"controller: warning: states are {gap / 1000:g} ms of simulated time apart, "
@@ -458,15 +459,15 @@ class ControllerDaemon:
                 if data is not None:
                     self._handle(data, now)
                     now = clock()
-                tick = self._next_tick
-                if tick is not None and now >= tick and not self.stop_requested:
-                    self._tick(now)
-                elif (
+                if (
                     self.fc.started
                     and not self.failsafe
                     and now - self._last_state_wall > FAILSAFE_S
                 ):
                     self._enter_failsafe(now)
+                tick = self._next_tick
+                if tick is not None and now >= tick and not self.stop_requested:
+                    self._tick(now)
                 self._heartbeat(now)
                 self._link_status(now)
                 if self.realtime:

@@ -20,7 +20,6 @@ Attitude and body rates arrive as floats and pass through unchanged.
 
 from __future__ import annotations
 
-import collections
 import math
 
 from quadctl.state import Vec3, VehicleState, elapsed, rotation
@@ -49,11 +48,13 @@ class StateEstimator:
         self._p = [0.0, 0.0, 0.0]
         self._v = [0.0, 0.0, 0.0]
         self._t: float | None = None
+        self.innovation: Vec3 = (0.0, 0.0, 0.0)  # v − v_predicted at the last step
 
     def reset(self, state: VehicleState) -> None:
         self._p = list(state.position)
         self._v = list(state.velocity)
         self._t = None
+        self.innovation = (0.0, 0.0, 0.0)
 
     def step(self, measured: VehicleState, acceleration: Vec3) -> VehicleState:
         """The estimate at `measured.t`, predicted from the last one with `acceleration`
@@ -63,11 +64,14 @@ class StateEstimator:
         k = min(1.0, dt / self.time_constant)
         p, v, a = self._p, self._v, acceleration
         pm, vm = measured.position, measured.velocity
+        innovation = [0.0, 0.0, 0.0]
         for i in range(3):
             pi = p[i] + v[i] * dt + 0.5 * a[i] * dt * dt
             vi = v[i] + a[i] * dt
+            innovation[i] = dv = vm[i] - vi
             p[i] = pi + k * (pm[i] - pi)
-            v[i] = vi + k * (vm[i] - vi)
+            v[i] = vi + k * dv
+        self.innovation = (innovation[0], innovation[1], innovation[2])
         return measured._replace(position=(p[0], p[1], p[2]), velocity=(v[0], v[1], v[2]))
 
 
@@ -75,68 +79,69 @@ class StateEstimator:
 #: commanded gives at least `_THRUST_G` g is absent: only free fall reads zero.
 _ZERO_STATES = 3
 _THRUST_G = 0.3
-#: Over `_WINDOW_S` the velocity measured must change as the accelerometer says, to within
-#: `_RESIDUAL_G` g on average (the quantisation of cm/s over the window is 0.01 g); a
-#: larger residual on every state for `_PERSIST_S` is an implausible accelerometer.
+#: An accelerometer off by b makes the filter's velocity innovation settle at −b T (T its
+#: time constant): its mean over each `_WINDOW_S` must stay under `_RESIDUAL_G` g × T
+#: (quantisation to cm/s gives about 0.01 g); `_BAD_WINDOWS` windows in a row over it is
+#: an implausible accelerometer.
 _WINDOW_S = 0.1
 _RESIDUAL_G = 0.3
-_PERSIST_S = 0.1
+_BAD_WINDOWS = 2
 
 
 class AccelerometerCheck:
-    """Watches the accelerometer against the thrust commanded and the velocity measured;
-    `check` returns the reason once it is found absent or implausible, else None."""
+    """Watches the accelerometer against the thrust commanded and the velocity measured.
+    Per state: `reads_zero(thrust)` when all three axes read exactly 0, and
+    `consistent(t, innovation)` with the estimator's velocity innovation; each returns the
+    reason once the accelerometer is found absent or implausible, else None."""
 
-    def __init__(self, gravity: float):
-        self.gravity = gravity
+    def __init__(self, gravity: float, time_constant: float):
+        self.gravity, self.time_constant = gravity, time_constant
         self.reset()
 
     def reset(self) -> None:
         self._zeros = 0
-        self._history: collections.deque[tuple[float, Vec3, Vec3]] = collections.deque()
-        self._integral = [0.0, 0.0, 0.0]
-        self._last: tuple[float, Vec3] | None = None  # (t, acceleration) of the last state
-        self._bad_since: float | None = None
+        self._sum = [0.0, 0.0, 0.0]
+        self._n = 0
+        self._window_start: float | None = None
+        self._bad = 0
 
-    def check(
-        self, t: float, velocity: Vec3, specific_force: Vec3, acceleration: Vec3, thrust: float
-    ) -> str | None:
-        """One measured state: its velocity, accelerometer reading (body) and the world
-        acceleration it gives, and the thrust acceleration u_th/m commanded since the last."""
-        if specific_force == (0.0, 0.0, 0.0) and thrust >= _THRUST_G * self.gravity:
-            self._zeros += 1
-            if self._zeros >= _ZERO_STATES:
-                return (
-                    f"the accelerometer reads 0 while the thrust commanded gives "
-                    f"{thrust / self.gravity:.2f} g: there is none"
-                )
-        else:
+    def reads_zero(self, thrust: float | None) -> str | None:
+        """This state's accelerometer read (0, 0, 0) (thrust: u_th/m commanded since the last
+        state) or not (None). Absent after `_ZERO_STATES` zeros in a row under real thrust."""
+        if thrust is None or thrust < _THRUST_G * self.gravity:
             self._zeros = 0
-        if self._last is not None:  # ∫a dt with the acceleration of the interval's start
-            t0, a0 = self._last
-            dt = t - t0
-            for i in range(3):
-                self._integral[i] += a0[i] * dt
-        self._last = (t, acceleration)
-        history = self._history
-        history.append((t, velocity, tuple(self._integral)))
-        while len(history) > 1 and t - history[1][0] >= _WINDOW_S:
-            history.popleft()
-        t0, v0, i0 = history[0]
-        span = t - t0
-        if span < _WINDOW_S:
             return None
-        residual = math.sqrt(
-            sum(((velocity[i] - v0[i]) - (self._integral[i] - i0[i])) ** 2 for i in range(3))
-        )
-        if residual / span <= _RESIDUAL_G * self.gravity:
-            self._bad_since = None
-            return None
-        if self._bad_since is None:
-            self._bad_since = t
-        if t - self._bad_since < _PERSIST_S:
+        self._zeros += 1
+        if self._zeros < _ZERO_STATES:
             return None
         return (
-            f"the accelerometer disagrees with the measured velocity by "
-            f"{residual / span / self.gravity:.2f} g over {span:.2f} s: implausible"
+            f"the accelerometer reads 0 while the thrust commanded gives "
+            f"{thrust / self.gravity:.2f} g: there is none"
+        )
+
+    def consistent(self, t: float, innovation: Vec3) -> str | None:
+        """The estimator's velocity innovation (measured − predicted) at a state at t."""
+        s = self._sum
+        s[0] += innovation[0]
+        s[1] += innovation[1]
+        s[2] += innovation[2]
+        self._n += 1
+        start = self._window_start
+        if start is None:
+            self._window_start = t
+            return None
+        if t - start < _WINDOW_S:
+            return None
+        n = self._n
+        bias = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]) / n / self.time_constant
+        self._sum, self._n, self._window_start = [0.0, 0.0, 0.0], 0, t
+        if bias <= _RESIDUAL_G * self.gravity:
+            self._bad = 0
+            return None
+        self._bad += 1
+        if self._bad < _BAD_WINDOWS:
+            return None
+        return (
+            f"the accelerometer disagrees with the measured velocity by {bias / self.gravity:.2f}"
+            f" g: implausible"
         )

@@ -127,7 +127,8 @@ class LinkClock:
 
 
 _HEALTH_WINDOW_S = 1.0
-_SEEN = 4096  # stamps remembered to tell duplicates from late arrivals
+_BUCKET_S = 0.1  # the window moves in steps of this
+_SEEN = 4096  # periods whose stamps are remembered, to tell duplicates from late arrivals
 _AGES = 30_000  # ages kept for the summary's percentiles (a minute at 500 Hz)
 
 
@@ -136,43 +137,49 @@ class LinkHealth:
     state and the GCS telemetry. `on_state` classifies each valid state by its stamp."""
 
     def __init__(self, period: float):
-        self.period = period
+        self.period_us = period * 1e6
         self.received = 0  # valid states, duplicates included
         self.duplicates = 0  # a stamp seen before (a resend or a duplicated datagram)
         self.reordered = 0  # older than the newest, not seen before: arrived late
         self.lost = 0  # stamps skipped over by the newest and not (yet) arrived
         self._newest_us: int | None = None
-        self._seen: collections.deque[int] = collections.deque(maxlen=_SEEN)
-        self._seen_set: set[int] = set()
+        self._seen = [-1] * _SEEN
         self._ages: collections.deque[float] = collections.deque(maxlen=_AGES)
-        self._window: collections.deque[tuple[float, int, int, int, int]] = collections.deque()
+        # (wall, received, duplicates, reordered, lost) every _BUCKET_S, the last second
+        self._marks: collections.deque[tuple[float, int, int, int, int]] = collections.deque(
+            maxlen=round(_HEALTH_WINDOW_S / _BUCKET_S) + 1
+        )
+        self._next_mark = -math.inf
+        self._last_wall = -math.inf
 
     def on_state(self, t_us: int, wall: float) -> str:
         """'new', 'duplicate' or 'reordered' for a state stamped t_us arriving at `wall`."""
         self.received += 1
-        if t_us in self._seen_set:
+        self._last_wall = wall
+        if wall >= self._next_mark:
+            self._next_mark = wall + _BUCKET_S
+            self._marks.append(
+                (wall, self.received - 1, self.duplicates, self.reordered, self.lost)
+            )
+        # the stamps of the last _SEEN periods, each in its period's slot
+        slot = round(t_us / self.period_us) % _SEEN
+        seen = self._seen
+        if seen[slot] == t_us:
             self.duplicates += 1
-            kind = "duplicate"
-        else:
-            if len(self._seen) == self._seen.maxlen:
-                self._seen_set.discard(self._seen[0])
-            self._seen.append(t_us)
-            self._seen_set.add(t_us)
-            newest = self._newest_us
-            if newest is None or t_us > newest:
-                if newest is not None:
-                    self.lost += max(0, round((t_us - newest) / (self.period * 1e6)) - 1)
-                self._newest_us = t_us
-                kind = "new"
-            else:
-                self.reordered += 1
-                self.lost = max(0, self.lost - 1)
-                kind = "reordered"
-        window = self._window
-        window.append((wall, self.received, self.duplicates, self.reordered, self.lost))
-        while wall - window[0][0] > _HEALTH_WINDOW_S:
-            window.popleft()
-        return kind
+            return "duplicate"
+        seen[slot] = t_us
+        newest = self._newest_us
+        if newest is None or t_us > newest:
+            if newest is not None:
+                gap = round((t_us - newest) / self.period_us) - 1
+                if gap > 0:
+                    self.lost += gap
+            self._newest_us = t_us
+            return "new"
+        self.reordered += 1
+        if self.lost:
+            self.lost -= 1
+        return "reordered"
 
     def add_age(self, age: float) -> None:
         self._ages.append(age)
@@ -180,28 +187,29 @@ class LinkHealth:
     def restart(self) -> None:
         """The plant's time went back: a new stamp sequence."""
         self._newest_us = None
-        self._seen.clear()
-        self._seen_set.clear()
+        self._seen = [-1] * _SEEN
 
     def snapshot(self) -> dict:
-        """The last second: states per second, loss, reordered and duplicated states,
+        """About the last second: states per second, loss, reordered and duplicated states,
         age on arrival p50/p99 (ms, of the last 500 states)."""
-        window = self._window
-        if len(window) < 2:
+        marks = self._marks
+        if not marks:
             return {"states_per_s": 0.0, "loss": 0.0, "reordered": 0, "duplicates": 0}
-        (w0, n0, d0, r0, l0), (w1, n1, d1, r1, l1) = window[0], window[-1]
-        span = max(w1 - w0, 1e-9)
-        unique = (n1 - n0) - (d1 - d0)
-        lost = l1 - l0
+        w0, n0, d0, r0, l0 = marks[0]
+        span = max(self._last_wall - w0, _BUCKET_S)
+        n, lost = self.received - n0, self.lost - l0
+        unique = n - (self.duplicates - d0)
         out = {
-            "states_per_s": round((n1 - n0) / span, 1),
+            "states_per_s": round(n / span, 1),
             "loss": round(max(0, lost) / max(1, unique + max(0, lost)), 4),
-            "reordered": r1 - r0,
-            "duplicates": d1 - d0,
+            "reordered": self.reordered - r0,
+            "duplicates": self.duplicates - d0,
         }
-        ages = list(self._ages)[-500:]
-        if ages:
-            out.update(_age_percentiles(ages))
+        if self._ages:
+            ages = self._ages
+            out.update(
+                _age_percentiles([ages[i] for i in range(max(0, len(ages) - 500), len(ages))])
+            )
         return out
 
     def totals(self) -> dict:

@@ -25,7 +25,8 @@ _HISTORY = 512  # commands kept: ≈ 1 s at 500 Hz, longer than any horizon flow
 
 
 class CommandHistory:
-    """The motor commands sent, each with the plant time from which it acts."""
+    """The motor commands sent, each with the plant time from which it acts (the last
+    `capacity` at least)."""
 
     def __init__(self, capacity: int = _HISTORY):
         self.capacity = capacity
@@ -42,9 +43,8 @@ class CommandHistory:
             del self._times[keep:], self._omegas[keep:]
         self._times.append(t)
         self._omegas.append(omega)
-        if len(self._times) > self.capacity:
-            drop = len(self._times) - self.capacity
-            del self._times[:drop], self._omegas[:drop]
+        if len(self._times) >= 2 * self.capacity:  # trimmed in blocks: cheap per command
+            del self._times[: self.capacity], self._omegas[: self.capacity]
 
     def at(self, t: float) -> Omega:
         """The command in force at `t`: the last one acting from t or earlier (motors off

@@ -253,11 +253,12 @@ class ReferenceManager:
             t0, w0 = self._clock
             self._rate = max(0.1, (t - t0) / (now - w0))
             self._clock = (t, now)
-        with self._cv:
-            first = self._t is None
-            self._t = t
-            if first:
+        if self._t is None:  # the planner waits for the first time
+            with self._cv:
+                self._t = t
                 self._cv.notify_all()
+        else:
+            self._t = t  # one attribute store, atomic: the planner reads it under the lock
 
     def _take_plan(self, t: float) -> None:
         half = 0.5 * self.dt  # step times are whole µs: compare with half a step of slack
