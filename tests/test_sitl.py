@@ -369,6 +369,25 @@ def test_repeated_state_is_answered_again_without_a_new_step(daemons):
     assert (summary["steps"], summary["duplicates"]) == ("1", "1")
 
 
+def test_the_last_answer_is_given_again_after_the_flight_ends(daemons):
+    """Lockstep: the controller has flown its duration, but the plant did not get the last
+    command (lost) and asks again: it is answered, then the controller stops by itself."""
+    with FakePlant(daemons, "--duration", "0.02") as plant:
+        for k in range(10):
+            plant.send(plant.state(k))
+            last = plant.answer()
+        time.sleep(0.03)
+        plant.send(plant.state(9))  # again: our answer was lost
+        again = plant.answer(timeout=1.0)
+        assert again is not None and again[1] == last[1]
+        plant.send(plant.state(10))  # past the duration: not flown
+        assert plant.answer(timeout=0.2) is None
+        status, _ = plant.controller.finish(timeout=5.0)
+    assert status == 0
+    summary = plant.controller.summary()
+    assert summary["steps"] == "10" and summary["failsafes"] == "0"
+
+
 def test_plant_without_controller_waits_and_says_so(daemons):
     port = free_udp_port()
     plant = start_plant(daemons, port)

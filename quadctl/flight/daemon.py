@@ -61,6 +61,7 @@ TIMESYNC_S = 0.1  # real time: a TIMESYNC request to the plant this often
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
 RESTART_JUMP_US = 500_000  # a state this much older than the newest: the plant restarted
+LINGER_S = 0.1  # lockstep: after the last step, until the plant is this long quiet
 MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
@@ -114,7 +115,8 @@ class ControllerDaemon:
         self._rate_warned = False
         self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
         self._per_second = max(1, round(gains.control_rate))
-        self.stop_requested = False
+        self.stop_requested = False  # a signal: stop now
+        self.finished = False  # the flight has flown its duration
         self.failsafe = False
         self.steps = 0
         self.invalid = 0  # states with non-finite or impossible values
@@ -127,6 +129,7 @@ class ControllerDaemon:
         self._answered_us = -1  # lockstep: the state the cached command answers
         self._last_frame = b""
         self._last_state_wall = 0.0
+        self._last_datagram = 0.0
         self._first_wall: float | None = None
         self._t_first: float | None = None  # the flight's first state time
         self._next_heartbeat = 0.0
@@ -238,6 +241,8 @@ class ControllerDaemon:
                 self._last_state_wall = now
                 self.plant.send(self._last_frame)
             return
+        if self.finished:
+            return  # nothing new is flown after the duration
         if (t_us - self._newest_us) % self._dt_us and self._newest_us >= 0:
             self._warn_spacing(t_us - self._newest_us)
         self._newest_us = t_us
@@ -326,7 +331,7 @@ class ControllerDaemon:
         if self.progress is not None and duration is not None and k % self._per_second == 0:
             self.progress(min(flown, duration), duration)
         if duration is not None and flown >= duration - 0.5 * self.dt:
-            self.stop_requested = True
+            self.finished = True
         if self.zenoh is not None:
             self._publish(state, out, now)
 
@@ -447,7 +452,7 @@ class ControllerDaemon:
                     self.cfg.volume,
                     self._on_command,
                 )
-            while not self.stop_requested:
+            while not self.stop_requested and not (self.finished and self._lingered(clock())):
                 tick = self._next_tick
                 plant.timeout = (
                     RECV_TIMEOUT_S
@@ -457,16 +462,18 @@ class ControllerDaemon:
                 data = plant.recv()
                 now = clock()
                 if data is not None:
+                    self._last_datagram = now
                     self._handle(data, now)
                     now = clock()
                 if (
                     self.fc.started
                     and not self.failsafe
+                    and not self.finished
                     and now - self._last_state_wall > FAILSAFE_S
                 ):
                     self._enter_failsafe(now)
                 tick = self._next_tick
-                if tick is not None and now >= tick and not self.stop_requested:
+                if tick is not None and now >= tick and not self.finished:
                     self._tick(now)
                 self._heartbeat(now)
                 self._link_status(now)
@@ -482,6 +489,12 @@ class ControllerDaemon:
             if self.tlog is not None:
                 self.tlog.close()
         return 0
+
+    def _lingered(self, now: float) -> bool:
+        """After the last step: in lockstep, stay until the plant has been quiet for
+        `LINGER_S`, answering repeats of the last state (its answer may have been lost; the
+        plant would wait for it for ever); in real time, stop at once."""
+        return self.realtime or now - self._last_datagram > LINGER_S
 
     def _request_stop(self, signum, frame) -> None:
         self.stop_requested = True
