@@ -6,6 +6,7 @@ test ends; ports are picked free by binding port 0; every wait is bounded.
 
 from __future__ import annotations
 
+import json
 import re
 import socket
 import subprocess
@@ -16,6 +17,7 @@ import time
 from pymavlink.dialects.v20 import common as mavlink2
 
 CLI = [sys.executable, "-m", "quadctl"]
+WAIT_S = 30.0
 
 
 class Listener:
@@ -194,3 +196,63 @@ class FakePlant:
                         return v, f
         except TimeoutError:
             return None
+
+
+class Client:
+    """A zenoh peer of the controller: status and state collected in the background."""
+
+    def __init__(self, endpoint: str, vehicle: str = "uav1"):
+        from bridge import schemas
+        from bridge.zenoh_link import make_config, open_session
+
+        self.schemas, self.keys = schemas, schemas.keys(vehicle)
+        self.session = open_session(make_config(None, connect=endpoint))
+        self.status: list[dict] = []
+        self.states: list[dict] = []
+        self._lock = threading.Lock()
+        self._subs = [
+            self.session.declare_subscriber(self.keys.status, self._on_status),
+            self.session.declare_subscriber(self.keys.state, self._on_state),
+        ]
+
+    def _on_status(self, sample):
+        with self._lock:
+            self.status.append(json.loads(sample.payload.to_bytes()))
+
+    def _on_state(self, sample):
+        with self._lock:
+            self.states.append(self.schemas.decode_state(sample.payload.to_bytes()))
+
+    def ask(self, kind: str, payload: bytes, timeout: float = 10.0):
+        """(ok, error) of a command sent as a query; None if nobody answered."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for reply in self.session.get(self.keys.command(kind), payload=payload, timeout=2.0):
+                if reply.ok is not None:
+                    return self.schemas.decode_ack(reply.ok.payload.to_bytes())
+            time.sleep(0.1)
+        return None
+
+    def wait_status(self, event: str, timeout: float = WAIT_S, **match) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                for s in self.status:
+                    if s["event"] == event and all(s.get(k) == v for k, v in match.items()):
+                        return s
+            time.sleep(0.02)
+        raise AssertionError(f"no {event} {match} status in {self.status}")
+
+    def latest_state(self) -> dict:
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self.states:
+                    return self.states[-1]
+            time.sleep(0.02)
+        raise AssertionError("no state received")
+
+    def close(self):
+        for sub in self._subs:
+            sub.undeclare()
+        self.session.close()

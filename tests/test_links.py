@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import signal
 import socket
+import threading
 import time
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from sitl_harness import Listener, free_udp_port, start_controller, start_plant
+from sitl_harness import (
+    Client,
+    Listener,
+    free_tcp_port,
+    free_udp_port,
+    start_controller,
+    start_plant,
+)
 
 from quadctl.offline.metrics import flight_metrics
 from quadctl.params import load_vehicle
@@ -38,7 +46,13 @@ def start_impair(daemons, to_port: int, *args: str):
 
 
 def fly_through(
-    daemons, tmp_path, impairment: list[str], realtime: bool = True, plant_args=(), gcs="none"
+    daemons,
+    tmp_path,
+    impairment: list[str],
+    realtime: bool = True,
+    plant_args=(),
+    gcs="none",
+    zenoh: str | None = None,
 ):
     """Plant, proxy and controller on loopback: the record merged with the plant's truth
     (`rec`), the three summaries (`plant`, `proxy`, `summary`) and the controller."""
@@ -52,7 +66,7 @@ def fly_through(
         daemons,
         port,
         *mode,
-        "--no-zenoh",
+        *(("--no-zenoh",) if zenoh is None else ("--zenoh-endpoint", zenoh)),
         "--trajectory",
         "helix",
         "--duration",
@@ -73,6 +87,18 @@ def fly_through(
         summary=controller.summary(),
         controller=controller,
     )
+
+
+def connect(endpoint: str, timeout: float = 10.0) -> Client:
+    """A zenoh client of a controller that is starting up: retried until it listens."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return Client(endpoint)
+        except Exception:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def rms_after(rec, t0: float = JUDGED_FROM_S) -> np.ndarray:
@@ -127,8 +153,25 @@ def test_reordering_by_random_delay(daemons, tmp_path):
 
 def test_twenty_percent_loss_with_duplicates_and_delay(daemons, tmp_path):
     impairment = ["--loss", "20%", "--duplicate", "5%", "--jitter-ms", "10"]
-    f = fly_through(daemons, tmp_path, impairment)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    watcher = threading.Thread(target=lambda: clients.append(connect(endpoint)), daemon=True)
+    clients: list[Client] = []
+    watcher.start()
+    try:
+        f = fly_through(daemons, tmp_path, impairment, zenoh=endpoint)
+    finally:
+        watcher.join(10.0)
+        for c in clients:
+            c.close()
     xs, cs = f.proxy, f.summary
+    # zenoh subscribers see the link's health in the state and a link_degraded event
+    (client,) = clients
+    link = client.states[-1]["link"]
+    assert link["loss"] == pytest.approx(0.2, abs=0.08) and link["states_per_s"] > 300
+    assert {"age_p50_ms", "age_p99_ms", "horizon_ms", "uplink_ms"} <= set(link)
+    degraded = [s for s in client.status if s["event"] == "link_degraded"]
+    assert degraded and degraded[0]["loss"] >= 0.1
+    assert any("controller: link degraded" in line for line in f.controller.lines)
     rms = report("20 % loss, 5 % duplicates, 0-10 ms", f)
     assert rms.max() < 0.002  # 0.6 mm; before: 0.36 m
     assert int(cs["duplicates"]) > 50 and int(xs["down_duplicated"]) > 50

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,71 +12,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from sitl_harness import CLI, free_tcp_port, free_udp_port, start_controller, start_plant
+from sitl_harness import (
+    CLI,
+    Client,
+    free_tcp_port,
+    free_udp_port,
+    start_controller,
+    start_plant,
+)
 
 from bridge import schemas
-from bridge.zenoh_link import make_config, open_session
 from quadctl.record import load
 
 VEHICLE = "uav1"
 KEYS = schemas.keys(VEHICLE)
-WAIT_S = 30.0
-
-
-class Client:
-    """A zenoh peer of the controller: status and state collected in the background."""
-
-    def __init__(self, endpoint: str):
-        self.session = open_session(make_config(None, connect=endpoint))
-        self.status: list[dict] = []
-        self.states: list[dict] = []
-        self._lock = threading.Lock()
-        self._subs = [
-            self.session.declare_subscriber(KEYS.status, self._on_status),
-            self.session.declare_subscriber(KEYS.state, self._on_state),
-        ]
-
-    def _on_status(self, sample):
-        with self._lock:
-            self.status.append(json.loads(sample.payload.to_bytes()))
-
-    def _on_state(self, sample):
-        with self._lock:
-            self.states.append(schemas.decode_state(sample.payload.to_bytes()))
-
-    def ask(self, kind: str, payload: bytes, timeout: float = 10.0):
-        """(ok, error) of a command sent as a query; None if nobody answered."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for reply in self.session.get(KEYS.command(kind), payload=payload, timeout=2.0):
-                if reply.ok is not None:
-                    return schemas.decode_ack(reply.ok.payload.to_bytes())
-            time.sleep(0.1)
-        return None
-
-    def wait_status(self, event: str, timeout: float = WAIT_S, **match) -> dict:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self._lock:
-                for s in self.status:
-                    if s["event"] == event and all(s.get(k) == v for k, v in match.items()):
-                        return s
-            time.sleep(0.02)
-        raise AssertionError(f"no {event} {match} status in {self.status}")
-
-    def latest_state(self) -> dict:
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            with self._lock:
-                if self.states:
-                    return self.states[-1]
-            time.sleep(0.02)
-        raise AssertionError("no state received")
-
-    def close(self):
-        for sub in self._subs:
-            sub.undeclare()
-        self.session.close()
 
 
 @dataclass

@@ -57,6 +57,8 @@ FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 HEARTBEAT_S = 1.0
 LINK_STATUS_S = 1.0
+DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
+DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 TIMESYNC_S = 0.1  # real time: a TIMESYNC request to the plant this often
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
@@ -134,6 +136,7 @@ class ControllerDaemon:
         self._t_first: float | None = None  # the flight's first state time
         self._next_heartbeat = 0.0
         self._next_link_status = 0.0
+        self._link_degraded = False
         self._next_timesync = 0.0
         self._syncs: collections.OrderedDict[int, None] = collections.OrderedDict()
         self._next_tick: float | None = None  # real time: when the next command leaves
@@ -408,16 +411,35 @@ class ControllerDaemon:
             self.tlog.write(frame)
 
     def _link_status(self, now: float) -> None:
-        if self.gcs is None or now < self._next_link_status or self.fc.estimate is None:
+        """Once a second: the link's health to the GCS, and `link_degraded` /
+        `link_recovered` status events (and a line on stderr) when it crosses the limits."""
+        if now < self._next_link_status or self.fc.estimate is None:
             return
         self._next_link_status = now + LINK_STATUS_S
         h = self.health.snapshot()
-        for frame in wire.encode_link_status(
-            self.mav, self.fc.estimate, h["loss"], self.health.lost, h.get("age_p99_ms", 0.0)
-        ):
-            self.gcs.send(frame)
-            if self.tlog is not None:
-                self.tlog.write(frame)
+        age = h.get("age_p99_ms", 0.0)
+        if self.gcs is not None:
+            for frame in wire.encode_link_status(
+                self.mav, self.fc.estimate, h["loss"], self.health.lost, age
+            ):
+                self.gcs.send(frame)
+                if self.tlog is not None:
+                    self.tlog.write(frame)
+        degraded = h["loss"] >= DEGRADED_LOSS or age >= DEGRADED_AGE_MS
+        recovered = h["loss"] < 0.5 * DEGRADED_LOSS and age < 0.5 * DEGRADED_AGE_MS
+        if degraded == self._link_degraded or (not degraded and not recovered):
+            return
+        self._link_degraded = degraded
+        event = "link_degraded" if degraded else "link_recovered"
+        print(
+            f"controller: {event.replace('_', ' ')}: {h['loss']:.1%} of the states lost, "
+            f"{h['reordered']} reordered, {h['duplicates']} duplicated in the last second, "
+            f"age p99 {age:g} ms",
+            file=sys.stderr,
+            flush=True,
+        )
+        if self.zenoh is not None:
+            self.zenoh.publish_status(event, **h)
 
     def _timesync(self, now: float) -> None:
         """Real time, once the plant's clock runs: ask the plant for its clock."""
