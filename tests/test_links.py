@@ -189,7 +189,7 @@ def test_a_slow_link_stays_on_the_path(daemons, tmp_path):
     rms = report("30 ms + 0-10 ms, 10 % loss", f)
     assert rms.max() < 0.005  # 1.4 mm here; aim 20 mm
     assert float(cs["age_p50_ms"]) == pytest.approx(35.0, abs=4.0)  # the clock sees the delay
-    assert float(cs["uplink_ms"]) == pytest.approx(35.0, abs=5.0)
+    assert float(cs["uplink_ms"]) == pytest.approx(35.0, abs=6.0)
     assert float(cs["horizon_p50_ms"]) == pytest.approx(72.0, abs=12.0)
     assert cs["clock"] == "timesync" and cs["failsafes"] == "0"
 

@@ -59,7 +59,7 @@ HEARTBEAT_S = 1.0
 LINK_STATUS_S = 1.0
 DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
 DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
-TIMESYNC_S = 0.1  # real time: a TIMESYNC request to the plant this often
+TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
 RESTART_JUMP_US = 500_000  # a state this much older than the newest: the plant restarted
@@ -68,7 +68,7 @@ MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant second
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
-_OUTSTANDING_SYNCS = 32
+_OUTSTANDING_SYNCS = 64
 DEFAULT_ESTIMATOR = EstimatorSettings()
 
 

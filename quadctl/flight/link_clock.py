@@ -28,7 +28,8 @@ import statistics
 
 MIN_ARRIVALS = 5  # advancing states before the clock is trusted
 ARRIVAL_PHASE = 0.5  # aim commands at this fraction of the plant's period
-_WINDOW_S = 1.0  # the arrival minimum and the TIMESYNC samples look back this far
+_WINDOW_S = 1.0  # the arrival minimum looks back this far
+_SYNC_WINDOW_S = 2.0  # and the TIMESYNC samples (20 Hz: 40 round trips)
 _UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
 _DELAYS = 500  # arrivals kept for the medians
 
@@ -93,7 +94,7 @@ class LinkClock:
     def _update(self, wall: float) -> None:
         self._next_update = wall + _UPDATE_S
         syncs = self._syncs
-        while syncs and wall - syncs[0][0] > _WINDOW_S:
+        while syncs and wall - syncs[0][0] > _SYNC_WINDOW_S:
             syncs.popleft()
         arrival_min = min(self._block_min, self._previous_min)
         offsets = self._offsets
