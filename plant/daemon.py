@@ -89,17 +89,20 @@ class PlantSettings:
 
 
 def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
-    """What an accelerometer reads, body FLU (m/s²): Rᵀ(η)(v̇ + g z₃) at the plant's state."""
+    """What an accelerometer reads, body FLU (m/s²): f = Rᵀ(η)(v̇ + g z₃) at the plant's
+    state. With v̇ of (1d) that is (u_th/m) z₃ + Rᵀ(η)(Δf_o − d_p v/m): only the thrust,
+    the drag and the disturbance, not the whole derivative."""
     x = plant.x
-    d = plant.derivative(
-        x, plant.wrench(plant.omega), plant.disturbance_inner, plant.disturbance_outer
-    )
-    ax, ay, az = d[9], d[10], d[11] + plant.vehicle.gravity
+    veh = plant.vehicle
+    m = veh.mass
+    dx, dy, dz = veh.translational_drag
+    do = plant.disturbance_outer
+    ax, ay, az = do[0] - dx * x[9] / m, do[1] - dy * x[10] / m, do[2] - dz * x[11] / m
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
     return (  # Rᵀ a: the columns of R are the body axes in the world frame
         r00 * ax + r10 * ay + r20 * az,
         r01 * ax + r11 * ay + r21 * az,
-        r02 * ax + r12 * ay + r22 * az,
+        r02 * ax + r12 * ay + r22 * az + plant.wrench(plant.omega)[0] / m,
     )
 
 

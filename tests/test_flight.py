@@ -6,6 +6,7 @@ import itertools
 import math
 import threading
 
+import numpy as np
 import pytest
 
 from bridge.schemas import SetpointCommand
@@ -14,7 +15,7 @@ from plant.dynamics import Quadrotor
 from quadctl.flight.computer import FlightComputer
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
-from quadctl.state import VehicleState
+from quadctl.state import VehicleState, rotation
 
 VEHICLE = load_vehicle()
 GAINS = load_gains()
@@ -104,6 +105,24 @@ def test_a_command_in_flight_never_jumps_the_reference():
     assert refs[-1].velocity == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
     assert refs[-1].yaw == pytest.approx(1.0)
     fc.close()
+
+
+def test_specific_force_is_the_models_acceleration_seen_from_the_body():
+    """Against the whole derivative of (1)–(5): Rᵀ(η)(v̇ + g z₃), at random states, motor
+    speeds and disturbances."""
+    rng = np.random.default_rng(4)
+    plant = Quadrotor(VEHICLE, 0.002)
+    for _ in range(50):
+        x = list(rng.uniform(-1.0, 1.0, 12) * [0.8, 0.8, 3.0, 3, 3, 3, 0, 0, 0, 2, 2, 2])
+        plant.reset(x=x, omega=list(rng.uniform(0.0, 1100.0, 4)))
+        plant.disturbance_inner = tuple(rng.uniform(-1, 1, 3))
+        plant.disturbance_outer = tuple(rng.uniform(-2, 2, 3))
+        d = plant.derivative(
+            plant.x, plant.wrench(plant.omega), plant.disturbance_inner, plant.disturbance_outer
+        )
+        accel = np.add(d[9:12], (0.0, 0.0, VEHICLE.gravity))
+        expected = np.array(rotation(tuple(x[:3]))).T @ accel
+        assert specific_force(plant) == pytest.approx(expected, abs=1e-9)
 
 
 def test_specific_force_at_hover_and_tilted():
