@@ -280,3 +280,15 @@ def test_the_realtime_plant_ignores_older_commands_and_answers_timesync(daemons)
     assert int(summary["timesyncs"]) == 1
     assert answers[0].ts1 == request
     assert answers[0].tc1 * 1e-9 == pytest.approx(0.2, abs=0.05)  # ≈ 0.2 s of flight
+
+
+def test_a_controller_told_the_wrong_speed_factor_says_so_and_adopts_the_plants(daemons):
+    port = free_udp_port()
+    plant = start_plant(daemons, port, "--realtime", "--speed-factor", "2", "--duration", "2")
+    controller = start_controller(
+        daemons, port, "--realtime", "--no-zenoh", "--duration", "2", "--trajectory", "hover"
+    )
+    assert plant.finish(timeout=30)[0] == 0
+    assert controller.finish(timeout=10)[0] == 0
+    line = controller.wait_line(r"the plant runs at ([\d.]+) simulated seconds per second")
+    assert float(line.group(1)) == pytest.approx(2.0, rel=0.02)

@@ -115,6 +115,7 @@ class ControllerDaemon:
         self.health = LinkHealth(self.dt)
         self._dt_us = wire.sim_time_usec(self.dt)
         self._rate_warned = False
+        self._speed_checked = False
         self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
         self._per_second = max(1, round(gains.control_rate))
         self.stop_requested = False  # a signal: stop now
@@ -256,6 +257,8 @@ class ControllerDaemon:
             self.clock.on_state(state.t, now)
             if self.clock.ready:
                 self.health.add_age(max(0.0, self.clock.age(state.t, now)))
+            if not self._speed_checked:
+                self._check_speed(state.t, now)
         if self.failsafe:
             self._leave_failsafe(state, now)
         self._last_state_wall = now
@@ -266,6 +269,23 @@ class ControllerDaemon:
             self._answer(state.t, t_us, frame, now)
         elif self._next_tick is None:
             self._next_tick = now  # the clock is ready: ticking from now on
+
+    def _check_speed(self, t: float, now: float) -> None:
+        """Once, 0.5 s into a real-time flight: does the plant run at --speed-factor?"""
+        speed = self.clock.measured_speed(t, now)
+        if speed is None:
+            return
+        self._speed_checked = True
+        expected = self.cfg.speed_factor
+        if abs(speed - expected) > 0.05 * expected:
+            print(
+                f"controller: warning: the plant runs at {speed:.3g} simulated seconds per "
+                f"second, not --speed-factor {expected:g}; flying at its speed from now on "
+                f"(give both the same --speed-factor: until now every prediction was off)",
+                file=sys.stderr,
+                flush=True,
+            )
+            self.clock.adopt_speed(round(speed, 2), t, now)
 
     def _warn_spacing(self, gap: int) -> None:
         if not self._rate_warned:

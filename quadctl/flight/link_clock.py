@@ -32,6 +32,7 @@ _WINDOW_S = 1.0  # the arrival minimum looks back this far
 _SYNC_WINDOW_S = 2.0  # and the TIMESYNC samples (20 Hz: 40 round trips)
 _UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
 _DELAYS = 500  # arrivals kept for the medians
+_SPEED_SPAN_S = 0.5  # the plant's speed is judged over at least this long
 
 
 class LinkClock:
@@ -45,6 +46,16 @@ class LinkClock:
     def reset(self) -> None:
         """Forget everything (a new flight: the plant restarted)."""
         self.arrivals = 0
+        self._forget()
+
+    def adopt_speed(self, speed: float, t: float, wall: float) -> None:
+        """The plant runs at `speed` after all: start the estimates again with it, from
+        the state stamped t that arrived at `wall`."""
+        self.speed = speed
+        self._forget()
+        self.on_state(t, wall)
+
+    def _forget(self) -> None:
         self._offsets: collections.deque[float] = collections.deque(maxlen=_DELAYS)
         self._block_min = math.inf  # the windowed minimum in two half-window blocks
         self._previous_min = math.inf
@@ -55,6 +66,7 @@ class LinkClock:
         self.uplink = 0.0  # d↑, s
         self.downlink = 0.0  # median d↓, s
         self.round_trip: float | None = None  # median TIMESYNC round trip, s
+        self._first: tuple[float, float] | None = None  # the first arrival (t, wall)
 
     @property
     def ready(self) -> bool:
@@ -69,6 +81,8 @@ class LinkClock:
         """A new state (stamped later than any before) arrived at `wall`."""
         offset = wall - t / self.speed
         self.arrivals += 1
+        if self._first is None:
+            self._first = (t, wall)
         self._offsets.append(offset)
         half = 0.5 * _WINDOW_S
         if self._block_start is None or wall - self._block_start >= half:
@@ -109,6 +123,13 @@ class LinkClock:
                 self.uplink = max(0.0, self.round_trip - self.downlink)
             else:
                 self.uplink = self.downlink
+
+    def measured_speed(self, t: float, wall: float) -> float | None:
+        """The plant's simulated seconds per wall second since the first arrival (None
+        before `_SPEED_SPAN_S` of it): what `speed` should be."""
+        if self._first is None or wall - self._first[1] < _SPEED_SPAN_S:
+            return None
+        return (t - self._first[0]) / (wall - self._first[1])
 
     def plant_time(self, wall: float) -> float:
         """The plant's simulated clock now, P(wall)."""
