@@ -10,7 +10,8 @@
    (poll `LOCKSTEP_SPIN_S`, then block), the like-for-like comparison.
 2. Real time at 500 Hz: period jitter p50/p99 (|actual period − nominal|) and missed
    deadlines (ticks more than half a period late), from the plant's summary.
-3. End-to-end latency at the plant, state sent -> its command received, p50/p99, in both.
+3. At the plant: in lockstep the latency, state sent -> its command received, p50/p99; in
+   real time whether each command acted in the period it was stamped for.
 """
 
 from __future__ import annotations
@@ -186,10 +187,17 @@ def main() -> None:
     print(f"   missed deadlines     {missed} of {steps} ({100.0 * missed / steps:.3f} %)")
     print(f"   motors off (stale)   {rt['motors_off']}")
 
-    print("3. end-to-end latency at the plant, state sent -> command received")
-    for name, run in (("lockstep ", lock), ("real time", rt)):
-        p50, p99 = run.get("latency_p50_us", "n/a"), run.get("latency_p99_us", "n/a")
-        print(f"   {name}            p50 {p50} µs, p99 {p99} µs")
+    print("3. at the plant: lockstep, state sent -> its command received; real time, the")
+    print("   period each command acted in (the controller aims at the middle of its own)")
+    print(
+        f"   lockstep             p50 {lock['latency_p50_us']} µs, p99 {lock['latency_p99_us']} µs"
+    )
+    taken = sum(int(rt[f"commands_{k}"]) for k in ("early", "on_time", "late"))
+    print(
+        f"   real time            {int(rt['commands_on_time']) / taken:.2%} on time, "
+        f"{rt['commands_early']} early, {rt['commands_late']} late, "
+        f"{rt['old_commands']} overtaken"
+    )
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ draws its own decisions from its own generator, seeded from `seed`, in datagram 
   everything is dropped, both ways.
 
 Bounded: at most `max_pending` datagrams wait for their time (more are dropped and
-counted as `overflow`), delays are capped when configured. The proxy sleeps in select()
+counted as `overflow`), and no delay may exceed `MAX_DELAY_S`. The proxy sleeps in select()
 until the next datagram is due, so a delay comes out late by the machine's wake-up
 latency (about 0.1 ms here), as on a real host.
 """

@@ -58,7 +58,7 @@ RESEND_INITIAL_S = 0.01  # lockstep: the wait until round trips have been measur
 RESEND_RTT_FACTOR = 4.0  # lockstep: wait this many p90 round trips
 _RTT_SAMPLES = 64  # lockstep: round trips the resend timeout looks at
 TRUTH_OPEN_ENDED_S = 600.0  # an open-ended run keeps the last 5 to 10 minutes of truth
-STALE_S = 0.2  # real time: an older command means motors off (simulated seconds)
+STALE_S = wire.COMMAND_TIMEOUT_S  # real time: an older command means motors off (sim. s)
 SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
 SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
 REANCHOR_PERIODS = 10  # real time: further behind than this, restart the clock
@@ -136,10 +136,11 @@ class PlantDaemon:
         self.unmatched = 0  # lockstep: commands that answer no state being waited on
         self.resent = 0
         self.old_commands = 0  # real time: stamped earlier than the command in force
+        self.arrivals = [0, 0, 0]  # real time: commands taken early, on time, late
         self.timesyncs = 0
         self.motors_off = 0  # real time: steps run with motors off (no or stale command)
         self.ignored = 0  # valid messages the plant has no use for
-        self.latency: list[float] = []  # state sent -> its command received, s
+        self.latency: list[float] = []  # lockstep: state sent -> its command received, s
         self.lateness: list[float] = []  # real time: tick start - deadline, s
         self.missed = 0
         self.reanchored = 0
@@ -215,17 +216,21 @@ class PlantDaemon:
                 file=sys.stderr,
                 flush=True,
             )
-        if v[0] == self._awaited and not self._answered:
-            self._answered = True
-            self.latency.append(time.perf_counter() - self._sent_at)
-        elif not self.cfg.realtime:
-            self.unmatched += 1
-            return
         if self.cfg.realtime:
             if v[0] <= self._command_us:
                 self.old_commands += 1
                 return
             self._command_us = v[0]
+            # it acts over the period that starts at the last state sent: the one it was
+            # stamped for, or an earlier or a later one
+            now_us = wire.sim_time_usec(self.plant.t)
+            self.arrivals[0 if v[0] > now_us else 1 if v[0] == now_us else 2] += 1
+        elif v[0] == self._awaited and not self._answered:
+            self._answered = True
+            self.latency.append(time.perf_counter() - self._sent_at)
+        else:
+            self.unmatched += 1
+            return
         self._omega = wire.actuator_command(v, self.omega_max)[0]
         self._command_t = self.plant.t
 
@@ -326,8 +331,8 @@ class PlantDaemon:
                         file=sys.stderr,
                         flush=True,
                     )
-            if not resent:
-                self._rtts.append(self.latency[-1])
+            # a resent state's round trip was at least the timeout that fired first
+            self._rtts.append(self._resend_after if resent else self.latency[-1])
             self._step()
             self._heartbeat(time.perf_counter())
         link.timeout = RECV_TIMEOUT_S
@@ -424,12 +429,13 @@ class PlantDaemon:
             **self.decoder.counters(),
             "ignored": self.ignored,
         }
-        p50, p99 = _percentile(self.latency, 0.5), _percentile(self.latency, 0.99)
-        fields["latency_p90_us"] = f"{(_percentile(self.latency, 0.9) or 0) * 1e6:.1f}"
-        if p50 is not None:
-            fields["latency_p50_us"] = f"{p50 * 1e6:.1f}"
-            fields["latency_p99_us"] = f"{p99 * 1e6:.1f}"
+        for q in (0.5, 0.9, 0.99):
+            value = _percentile(self.latency, q)
+            if value is not None:
+                fields[f"latency_p{round(q * 100)}_us"] = f"{value * 1e6:.1f}"
         if self.cfg.realtime:
+            early, on_time, late = self.arrivals
+            fields.update(commands_early=early, commands_on_time=on_time, commands_late=late)
             fields["old_commands"] = self.old_commands
             fields["motors_off"] = self.motors_off
             fields["missed"] = self.missed

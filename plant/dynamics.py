@@ -18,6 +18,7 @@ size it is several times faster than numpy.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 from quadctl.airframe import allocation_matrix
 from quadctl.params import VehicleParams
@@ -42,7 +43,7 @@ class Quadrotor:
         self._lag_half = math.exp(-0.5 * self._h / tau_m) if tau_m > 0 else 0.0
         self.reset()
 
-    def reset(self, x: list[float] | None = None, omega: Vec3 | None = None) -> None:
+    def reset(self, x: list[float] | None = None, omega: Sequence[float] | None = None) -> None:
         """Start at state `x` (default: all zero, as in section IV) with motors at `omega`."""
         self.t = 0.0
         self.x = list(x) if x is not None else [0.0] * STATE_SIZE
@@ -133,8 +134,18 @@ class Quadrotor:
         self.x = x
         self.t += self.dt
 
+    def wrench_of(self, omega_cmd) -> tuple[float, float, float, float, float]:
+        """The wrench of a motor command, clipped to the motor limits as `step` does."""
+        return self.wrench(self.clip(omega_cmd))
+
     def state(self) -> VehicleState:
         x = self.x
         return VehicleState(
             self.t, (x[6], x[7], x[8]), (x[9], x[10], x[11]), (x[0], x[1], x[2]), (x[3], x[4], x[5])
         )
+
+
+def state_vector(s: VehicleState) -> list[float]:
+    """X = [φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz] of a VehicleState (`Quadrotor.state`'s
+    inverse)."""
+    return [*s.attitude, *s.rates, *s.position, *s.velocity]

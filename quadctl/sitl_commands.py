@@ -25,12 +25,12 @@ from quadctl.cli import (
     positive_float,
     progress_printer,
 )
+from quadctl.flight.estimator import ESTIMATOR_SOURCES
 
 PLANT_PORT = 4560
 GCS_URL = "udpout:127.0.0.1:14550"
 STATE_MESSAGE_CHOICES = ("euler", "quaternion")
 TRAJECTORY_CHOICES = ("hover", "helix")
-ESTIMATOR_CHOICES = ("auto", "accelerometer", "model")  # quadctl.flight.estimator
 
 
 def home_point(text: str):
@@ -348,8 +348,10 @@ def _add_controller(sub) -> None:
     p = sub.add_parser(
         "controller",
         help="the flight controller as a MAVLink SITL daemon",
-        description="Run the BSMC/ISMC cascade of SPEC §2 against a MAVLink plant: answer "
-        "each HIL_STATE with HIL_ACTUATOR_CONTROLS and send GCS telemetry (SPEC §4).",
+        description="Run the BSMC/ISMC cascade of SPEC §2 against a MAVLink plant: in "
+        "lockstep answer each HIL_STATE with HIL_ACTUATOR_CONTROLS, in real time command at "
+        "the control rate on its own clock, each command predicted to the moment it acts "
+        "(SPEC §7); send GCS telemetry (SPEC §4).",
     )
     p.add_argument(
         "--plant",
@@ -407,7 +409,7 @@ def _add_controller(sub) -> None:
     _add_home(p)
     p.add_argument(
         "--estimator",
-        choices=ESTIMATOR_CHOICES,
+        choices=ESTIMATOR_SOURCES,
         default="auto",
         help="what predicts the position and velocity between measurements: the "
         "accelerometer, the model and the commanded thrust, or auto (default): the "

@@ -21,13 +21,19 @@ VEHICLE = load_vehicle()
 GAINS = load_gains()
 
 
+def step(fc, state):
+    """Lockstep: measure the state and answer it at its own time."""
+    fc.measure(state)
+    return fc.command(state.t)
+
+
 def at(t, position=(0.0, 0.0, 0.0), yaw=0.0):
     return VehicleState(t, position, (0.0, 0.0, 0.0), (0.0, 0.0, yaw), (0.0, 0.0, 0.0))
 
 
 def test_hover_holds_the_first_state():
     fc = FlightComputer(VEHICLE, GAINS, "hover")
-    fc.step(at(3.0, (1.0, 2.0, 3.0), yaw=0.4))
+    step(fc, at(3.0, (1.0, 2.0, 3.0), yaw=0.4))
     assert fc.references.active.position == (1.0, 2.0, 3.0)
     assert fc.reference.yaw == pytest.approx(0.4)
     assert fc.t == 3.0
@@ -35,7 +41,7 @@ def test_hover_holds_the_first_state():
 
 def test_helix_starts_at_the_first_state_time():
     fc = FlightComputer(VEHICLE, GAINS, "helix")
-    fc.step(at(7.5))
+    step(fc, at(7.5))
     assert fc.references.active.first.t0 == 7.5
     assert fc.reference.position == pytest.approx((1.0, 0.0, 1.0))
 
@@ -47,7 +53,7 @@ def test_flight_computer_reproduces_the_offline_loop():
     plant = Quadrotor(VEHICLE, fc.dt)
     omegas = []
     for _ in range(len(offline["t"])):
-        out = fc.step(plant.state())
+        out = step(fc, plant.state())
         omegas.append(out.omega)
         plant.step(out.omega)
     assert omegas == [tuple(row) for row in offline["omega"].tolist()]
@@ -55,7 +61,7 @@ def test_flight_computer_reproduces_the_offline_loop():
 
 def test_an_open_ended_helix_stops_smoothly_after_the_papers_30_s():
     fc = FlightComputer(VEHICLE, GAINS, "helix")
-    fc.step(at(0.0))
+    step(fc, at(0.0))
     refs = fc.references
     samples = [refs.active.sample(k * 0.01) for k in range(2500, 6000)]  # 25 s to 60 s
     speeds = [math.dist(r.velocity, (0.0, 0.0, 0.0)) for r in samples]
@@ -76,7 +82,7 @@ def test_commands_before_the_first_state_are_refused():
     worker.start()
     worker.join()
     assert results == [(False, "not flying yet: no state from the plant")]
-    fc.step(at(0.0))
+    step(fc, at(0.0))
     assert fc.mode == "helix"
     fc.close()
 
@@ -84,13 +90,13 @@ def test_commands_before_the_first_state_are_refused():
 def test_a_command_in_flight_never_jumps_the_reference():
     fc = FlightComputer(VEHICLE, GAINS, "hover")
     dt = fc.dt
-    fc.step(at(0.0, (0.0, 0.0, 2.0)))
+    step(fc, at(0.0, (0.0, 0.0, 2.0)))
     refs = [fc.reference]
     done = threading.Event()
     fc.submit("setpoint", SetpointCommand((3.0, -4.0, 2.0), yaw=1.0), lambda ok, e: done.set())
     t = dt
     for _ in range(6000):
-        fc.step(at(t, (0.0, 0.0, 2.0)))
+        step(fc, at(t, (0.0, 0.0, 2.0)))
         refs.append(fc.reference)
         t += dt
         if not done.is_set():

@@ -369,6 +369,40 @@ def test_repeated_state_is_answered_again_without_a_new_step(daemons):
     assert (summary["steps"], summary["duplicates"]) == ("1", "1")
 
 
+def test_a_plant_restarted_during_a_failsafe_begins_a_new_flight(daemons):
+    """States from t = 1 s, silence (failsafe), then a plant started again from t = 0: a new
+    flight, answered, the failsafe over."""
+    with FakePlant(daemons) as plant:
+        for k in range(500, 510):
+            plant.send(plant.state(k))
+            assert plant.answer() is not None
+        plant.controller.wait_line("failsafe: no state", timeout=2.0)
+        plant.send(plant.state(0))  # one state from far back may be a late datagram:
+        assert plant.answer(timeout=0.3) is None  # not answered
+        plant.send(plant.state(1))  # a second one is a restarted plant
+        v, _ = plant.answer()
+        assert v[0] == wire.sim_time_usec(0.002) and v[18] & wire.ARMED
+        plant.send(plant.state(2))
+        assert plant.answer()[0][0] == wire.sim_time_usec(0.004)
+        plant.controller.stop(signal.SIGTERM)
+    summary = plant.controller.summary()
+    assert (summary["restarts"], summary["failsafes"], summary["steps"]) == ("1", "1", "2")
+    assert any("a new flight" in line for line in plant.controller.lines)
+
+
+def test_one_datagram_from_far_back_is_late_not_a_restart(daemons):
+    with FakePlant(daemons) as plant:
+        for k in range(500, 510):
+            plant.send(plant.state(k))
+            assert plant.answer() is not None
+        plant.send(plant.state(100))  # held up on the link for 0.8 s
+        plant.send(plant.state(510))
+        assert plant.answer()[0][0] == wire.sim_time_usec(1.02)
+        plant.controller.stop(signal.SIGTERM)
+    summary = plant.controller.summary()
+    assert (summary["restarts"], summary["reordered"], summary["steps"]) == ("0", "1", "11")
+
+
 def test_the_last_answer_is_given_again_after_the_flight_ends(daemons):
     """Lockstep: the controller has flown its duration, but the plant did not get the last
     command (lost) and asks again: it is answered, then the controller stops by itself."""

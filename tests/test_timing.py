@@ -25,9 +25,9 @@ from quadctl.flight.estimator import (
     StateEstimator,
     accelerometer_acceleration,
 )
-from quadctl.flight.link_clock import ARRIVAL_PHASE, LinkClock, LinkHealth
+from quadctl.flight.link_clock import ARRIVAL_PHASE, LinkClock, LinkHealth, SpeedMeter
 from quadctl.flight.predictor import CommandHistory, StatePredictor
-from quadctl.state import elapsed
+from quadctl.state import VehicleState, elapsed
 from quadctl.trajectory import Helix
 
 DT = 0.002
@@ -168,6 +168,17 @@ def test_link_clock_without_timesync_rests_on_the_arrivals():
     assert clock.plant_time(60.0) == pytest.approx(2.0 * (60.0 - clock.w0))
 
 
+def test_the_speed_meter_sees_through_jitter():
+    rng = random.Random(9)
+    meter = SpeedMeter(span=0.5)
+    speeds = []
+    for k in range(1000):
+        t = k * DT
+        speeds.append(meter.add(t, 10.0 + t / 2.0 + 0.030 + 0.020 * rng.random()))
+    assert speeds[100] is None  # 0.1 s of wall time: not yet
+    assert speeds[-1] == pytest.approx(2.0, rel=0.01)  # 20 ms of jitter, 1 % at most
+
+
 def test_link_health_tells_loss_reordering_and_duplicates():
     health = LinkHealth(DT)
     stamps = [k * 2000 for k in range(100) if k % 10 != 3]  # 10 lost
@@ -235,6 +246,29 @@ def test_the_flight_computer_predicts_to_the_time_asked(vehicle, tuned):
     assert fc.seen.t == pytest.approx(newest.t + 10 * DT)
 
 
+def test_resuming_after_the_plants_command_timeout_predicts_motors_off(vehicle, tuned):
+    """After a gap longer than the plant's 0.2 s command timeout the plant had the motors
+    off: the command history says so, so the first predictions do too."""
+    fc = FlightComputer(vehicle, tuned, "hover", lockstep=False)
+    state = helix_flight(vehicle, tuned, 0.01)[-1][0]
+    fc.measure(state)
+    fc.command(state.t)
+    in_force = fc.history.at(state.t)
+    later = state._replace(t=state.t + 0.5)
+    fc.resume(later)
+    assert fc.history.at(state.t + 0.1) == in_force
+    assert fc.history.at(state.t + 0.3) == (0.0, 0.0, 0.0, 0.0)
+    fc.close()
+
+
+def test_an_estimator_reset_then_a_step_at_the_same_time_changes_nothing():
+    est = StateEstimator(DT, 0.05)
+    s = VehicleState(1.0, (1.0, 2.0, 3.0), (0.5, -0.5, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    est.reset(s)
+    out = est.step(s._replace(position=(1.01, 2.0, 3.0)), (1.0, 1.0, 1.0))
+    assert out.position == s.position and out.velocity == s.velocity
+
+
 # --- the accelerometer check ----------------------------------------------------------------
 
 
@@ -263,6 +297,22 @@ def test_the_accelerometer_check(vehicle, tuned):
     assert t == pytest.approx(3 * DT) and "reads 0" in reason  # absent: at once
     t, reason = run_check(flight, vehicle, lambda f: (f[0], f[1], 0.5 * f[2]))
     assert t < 0.25 and "implausible" in reason  # half the thrust reading: 0.2 s
+
+
+def test_the_fallback_forgets_what_the_accelerometer_taught(vehicle, tuned):
+    """Real time, a plant whose accelerometer reads 0: once the check says so, the
+    disturbance estimate learnt from it is dropped and no longer learnt."""
+    fc = FlightComputer(vehicle, tuned, "helix", lockstep=False, estimator=EstimatorSettings())
+    plant = Quadrotor(vehicle, DT)
+    seen = []
+    for _ in range(300):
+        fc.measure(plant.state(), (0.0, 0.0, 0.0))
+        seen.append((fc.estimator_source, fc.disturbance))
+        plant.step(fc.command(plant.t).omega)
+    assert fc.estimator_source == "model"
+    after = [d for source, d in seen if source == "model"]
+    assert after and all(d == (0.0, 0.0, 0.0) for d in after)
+    fc.close()
 
 
 def test_the_estimator_falls_back_to_the_model(vehicle, tuned):

@@ -19,7 +19,9 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass
 
+from bridge.mavlink import COMMAND_TIMEOUT_S
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
+from plant.dynamics import state_vector
 from quadctl.control import CascadedController, ControlOutput
 from quadctl.flight.estimator import (
     ESTIMATOR_SOURCES,
@@ -30,7 +32,7 @@ from quadctl.flight.estimator import (
 from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, ReferenceManager
 from quadctl.params import Gains, LimitParams, VehicleParams
-from quadctl.state import ZERO3, Reference, Vec3, VehicleState
+from quadctl.state import ZERO3, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
 
 INITIAL_TRAJECTORIES = ("helix", "hover")
@@ -94,7 +96,7 @@ class FlightComputer:
         )
         self.check = (
             AccelerometerCheck(vehicle.gravity, settings.time_constant)
-            if settings.source == "auto" and self.estimator is not None
+            if settings.source == "auto"
             else None
         )
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
@@ -126,16 +128,25 @@ class FlightComputer:
 
     def resume(self, state: VehicleState) -> None:
         """Continue after a gap in the states: same reference, estimate and control law
-        reset at `state` (the integrator and the filters cannot bridge lost time)."""
+        reset at `state` (the integrator and the filters cannot bridge lost time). A plant
+        that got no command for `COMMAND_TIMEOUT_S` has turned the motors off: so does the
+        command history the prediction runs on."""
         assert self.references is not None
+        last = self.history.last_time
+        if last is not None and state.t - last > COMMAND_TIMEOUT_S:
+            self.history.add(last + COMMAND_TIMEOUT_S, (0.0, 0.0, 0.0, 0.0))
         self._reset_at(state, self.references.active.sample(state.t))
 
     def _reset_at(self, state: VehicleState, ref: Reference) -> None:
         self.law.reset(state, ref)
-        if self.estimator is not None:
-            self.estimator.reset(state)
+        self._restart_estimate(state)
         if self.check is not None:
             self.check.reset()
+
+    def _restart_estimate(self, state: VehicleState) -> None:
+        """The estimate starts again at `state`, with no memory of the states before."""
+        if self.estimator is not None:
+            self.estimator.reset(state)
         self._last = None
         self.estimate = None
         self.disturbance = ZERO3
@@ -155,66 +166,73 @@ class FlightComputer:
         if self.references is None:
             self.start(state)
         last = self._last
-        model_source = self.estimator_source == "model"
+        trusted = self.estimator_source != "model"
         accel = (
-            ZERO3
-            if model_source
-            else accelerometer_acceleration(state.attitude, specific_force, self.vehicle.gravity)
+            accelerometer_acceleration(state.attitude, specific_force, self.vehicle.gravity)
+            if trusted
+            else ZERO3
         )
         self._last = (state, accel)
+        if (
+            self.check is not None
+            and last is not None
+            and self._check_fails(state, specific_force, last[0])
+        ):
+            self._fall_back(state)
+            return self.measure(state, specific_force)
         estimator = self.estimator
         if estimator is None:
             estimate = state
         elif last is None:
             estimate = estimator.step(state, ZERO3)
-        elif model_source:
-            estimate = estimator.step(
-                state, self._model_acceleration(self.estimate or last[0], last[0].t)
-            )
-        else:  # from the previous measurement on, with the acceleration its accelerometer gave
+        elif trusted:  # from the previous measurement on, with its accelerometer's
             estimate = estimator.step(state, last[1])
-            if self.check is not None:
-                estimate = self._check_accelerometer(state, specific_force, last[0]) or estimate
-        if not self.lockstep and last is not None and self.estimator_source != "model":
+        else:
+            estimate = estimator.step(state, self._model_acceleration(self.estimate, last[0].t))
+        if not self.lockstep and last is not None and trusted:
             self._estimate_disturbance(estimate, accel, last[0].t)
         self.estimate = estimate
         return estimate
 
+    def _wrench_at(self, t: float) -> tuple[float, float, float, float, float]:
+        """The wrench of the command in force at t (clipped as the plant clips it)."""
+        return self._model.wrench_of(self.history.at(t))
+
     def _model_acceleration(self, state: VehicleState, t: float) -> Vec3:
         """v̇ of eqs. (1c)–(1d) at `state` under the command in force at t, no disturbance."""
-        model = self._model
-        (phi, theta, psi), (p, q, r) = state.attitude, state.rates
-        (x, y, z), (vx, vy, vz) = state.position, state.velocity
-        wrench = model.wrench(model.clip(self.history.at(t)))
-        d = model.derivative((phi, theta, psi, p, q, r, x, y, z, vx, vy, vz), wrench, ZERO3, ZERO3)
+        d = self._model.derivative(state_vector(state), self._wrench_at(t), ZERO3, ZERO3)
         return (d[9], d[10], d[11])
 
-    def _check_accelerometer(
-        self, state: VehicleState, force: Vec3, previous: VehicleState
-    ) -> VehicleState | None:
-        """The check of the accelerometer at this state; once it fails, the estimate
-        restarts here on the model (returned)."""
+    def _check_fails(self, state: VehicleState, force: Vec3, previous: VehicleState) -> bool:
+        """The accelerometer check at this state (the thrust since `previous` counts when it
+        reads zero; the estimator's innovation when there is one). Said once when it fails."""
         check = self.check
         thrust = None
         if force == ZERO3:
-            model = self._model
-            thrust = model.wrench(model.clip(self.history.at(previous.t)))[0] / self.vehicle.mass
-        reason = check.reads_zero(thrust) or check.consistent(state.t, self.estimator.innovation)
+            thrust = self._wrench_at(previous.t)[0] / self.vehicle.mass
+        reason = check.reads_zero(thrust)
+        if reason is None and self.estimator is not None:
+            reason = check.consistent(state.t, self.estimator.innovation)
         if reason is None:
-            return None
-        self.check = None  # said once: from now on the model carries the prediction
-        self.estimator_source = "model"
+            return False
         self.notices.append(
             ("estimator", f"at t = {state.t:.3f} s {reason}; estimating with the model instead")
         )
-        self.estimator.reset(state)
-        return self.estimator.step(state, ZERO3)
+        return True
+
+    def _fall_back(self, state: VehicleState) -> None:
+        """From now on the model, not the accelerometer, carries the estimate and the
+        prediction: the estimate and the disturbance learnt from it start again here."""
+        self.check = None
+        self.estimator_source = "model"
+        self._restart_estimate(state)
 
     def _estimate_disturbance(self, estimate: VehicleState, measured: Vec3, t_last: float) -> None:
         """What the accelerometer measures (`measured`, world frame) beyond the model,
-        low-passed (real time only: the predictor holds it over its horizon)."""
+        low-passed over the elapsed time (real time only: the predictor holds it over its
+        horizon)."""
         model = self._model_acceleration(estimate, t_last)
-        k = min(1.0, self.dt / DISTURBANCE_TIME_CONSTANT_S)
+        k = min(1.0, elapsed(estimate.t, t_last, self.dt) / DISTURBANCE_TIME_CONSTANT_S)
         d = self.disturbance
         self.disturbance = (
             d[0] + k * (measured[0] - model[0] - d[0]),
@@ -236,11 +254,6 @@ class FlightComputer:
         out = self.law.step(state, ref)
         self.history.add(t, out.omega)
         return out
-
-    def step(self, state: VehicleState, specific_force: Vec3 = ZERO3) -> ControlOutput:
-        """Lockstep: measure `state` and answer it, at its own time."""
-        self.measure(state, specific_force)
-        return self.command(state.t)
 
     def horizon(self) -> float:
         """How far the last command was predicted ahead of the newest state, s."""

@@ -17,8 +17,9 @@ link's health (SYS_STATUS, NAMED_VALUE_FLOAT) at 1 Hz.
   every state is answered at once, as in lockstep.
 - Late (reordered) and duplicated states are counted and ignored; the link's health
   (states per second, loss, reordering, duplicates, age on arrival) goes to the summary,
-  the zenoh state and the GCS. A state stamped `RESTART_JUMP_US` before the newest is a
-  restarted plant: a new flight begins.
+  the zenoh state and the GCS. A restarted plant — two states in a row stamped
+  `RESTART_JUMP_US` before the newest, or one earlier stamp sent `RESTART_REPEATS` times
+  in a row (a plant restarted early, resending its first state) — begins a new flight.
 - No new state for `FAILSAFE_S`: failsafe. Commands stop, it is reported on stderr and
   counted; the heartbeat shows disarmed, MAV_STATE_CRITICAL. When states come back the
   estimate and the control law are re-initialised there and the flight resumes.
@@ -47,7 +48,7 @@ from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
-from quadctl.flight.link_clock import LinkClock, LinkHealth
+from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
 from quadctl.offline.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
@@ -62,13 +63,14 @@ DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
-RESTART_JUMP_US = 500_000  # a state this much older than the newest: the plant restarted
+RESTART_JUMP_US = 500_000  # two states this much older than the newest: the plant restarted
+RESTART_REPEATS = 3  # or one older stamp this many times in a row
 LINGER_S = 0.1  # lockstep: after the last step, until the plant is this long quiet
 MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
-_OUTSTANDING_SYNCS = 64
+_OUTSTANDING_SYNCS = 64  # TIMESYNC requests whose answers are still taken
 DEFAULT_ESTIMATOR = EstimatorSettings()
 
 
@@ -115,7 +117,6 @@ class ControllerDaemon:
         self.health = LinkHealth(self.dt)
         self._dt_us = wire.sim_time_usec(self.dt)
         self._rate_warned = False
-        self._speed_checked = False
         self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
         self._per_second = max(1, round(gains.control_rate))
         self.stop_requested = False  # a signal: stop now
@@ -128,7 +129,7 @@ class ControllerDaemon:
         self.ignored = 0
         self.beyond_horizon = 0  # real-time ticks with a state too old to predict from
         self.horizons: collections.deque[float] = collections.deque(maxlen=30_000)
-        self._newest_us = -1  # the newest state's stamp
+        self._old: tuple[int, int] = (-1, 0)  # (stamp, count) of old states in a row
         self._answered_us = -1  # lockstep: the state the cached command answers
         self._last_frame = b""
         self._last_state_wall = 0.0
@@ -139,7 +140,8 @@ class ControllerDaemon:
         self._next_link_status = 0.0
         self._link_degraded = False
         self._next_timesync = 0.0
-        self._syncs: collections.OrderedDict[int, None] = collections.OrderedDict()
+        self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
+        self._speed = SpeedMeter()
         self._next_tick: float | None = None  # real time: when the next command leaves
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
         self._to_state = {
@@ -161,6 +163,11 @@ class ControllerDaemon:
     @property
     def realtime(self) -> bool:
         return not self.cfg.lockstep
+
+    @property
+    def flown(self) -> float:
+        """Simulated seconds flown: from the first state to the last command's period end."""
+        return 0.0 if self.fc.t is None else self.fc.t - self._t_first + self.dt
 
     def _on_command(self, kind: str, cmd, done) -> None:
         """A zenoh thread's decoded command (the flight may be replaced meanwhile)."""
@@ -199,8 +206,8 @@ class ControllerDaemon:
         ages, and in real time the prediction horizon and the clock's delays."""
         out = self.health.snapshot()
         if self.realtime and self.clock.ready:
-            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)
-            out["horizon_ms"] = round(self.fc.horizon() * 1e3, 2)
+            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
+            out["horizon_ms"] = round(self.fc.horizon() * 1e3, 2)  # simulated
         return out
 
     # --- messages -----------------------------------------------------------------------------
@@ -218,7 +225,7 @@ class ControllerDaemon:
     def _on_timesync(self, m, now: float) -> None:
         """An answer to one of our requests (matched by its echo) feeds the clock."""
         if m.tc1 != 0 and m.ts1 in self._syncs:
-            del self._syncs[m.ts1]
+            self._syncs.remove(m.ts1)
             self.clock.on_timesync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
         else:
             self.ignored += 1
@@ -235,8 +242,9 @@ class ControllerDaemon:
             return
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
             self.plant.reply_to(self.plant.last_address)
-        if self.fc.started and t_us < self._newest_us - RESTART_JUMP_US:
+        if self.fc.started and self._restarted(t_us):
             self._restart(state)
+        newest = self.health.newest_us
         kind = self.health.on_state(t_us, now)
         if kind != "new":
             if kind == "duplicate" and t_us == self._answered_us and self._next_tick is None:
@@ -247,9 +255,8 @@ class ControllerDaemon:
             return
         if self.finished:
             return  # nothing new is flown after the duration
-        if (t_us - self._newest_us) % self._dt_us and self._newest_us >= 0:
-            self._warn_spacing(t_us - self._newest_us)
-        self._newest_us = t_us
+        if newest is not None and (t_us - newest) % self._dt_us:
+            self._warn_spacing(t_us - newest)
         fresh = not self.fc.started
         if fresh:
             self._first_wall, self._t_first = now, state.t
@@ -257,7 +264,7 @@ class ControllerDaemon:
             self.clock.on_state(state.t, now)
             if self.clock.ready:
                 self.health.add_age(max(0.0, self.clock.age(state.t, now)))
-            if not self._speed_checked:
+            if self._speed is not None:
                 self._check_speed(state.t, now)
         if self.failsafe:
             self._leave_failsafe(state, now)
@@ -270,22 +277,37 @@ class ControllerDaemon:
         elif self._next_tick is None:
             self._next_tick = now  # the clock is ready: ticking from now on
 
+    def _restarted(self, t_us: int) -> bool:
+        """A restarted plant: two states in a row from far before the newest (one alone may
+        be a datagram held up on the link), or one earlier stamp again and again."""
+        newest = self.health.newest_us
+        if newest is None or t_us >= newest:
+            self._old = (-1, 0)
+            return False
+        stamp, count = self._old
+        far = t_us < newest - RESTART_JUMP_US
+        count = count + 1 if far or t_us == stamp else 1
+        self._old = (t_us, count)
+        return (far and count >= 2) or count >= RESTART_REPEATS
+
     def _check_speed(self, t: float, now: float) -> None:
-        """Once, 0.5 s into a real-time flight: does the plant run at --speed-factor?"""
-        speed = self.clock.measured_speed(t, now)
+        """Once, half a second into a real-time flight: does the plant run at the
+        --speed-factor given? If not, say so and fly at its speed."""
+        speed = self._speed.add(t, now)
         if speed is None:
             return
-        self._speed_checked = True
+        self._speed = None
         expected = self.cfg.speed_factor
         if abs(speed - expected) > 0.05 * expected:
+            adopted = float(f"{speed:.3g}")
             print(
-                f"controller: warning: the plant runs at {speed:.3g} simulated seconds per "
+                f"controller: warning: the plant runs at {adopted:g} simulated seconds per "
                 f"second, not --speed-factor {expected:g}; flying at its speed from now on "
                 f"(give both the same --speed-factor: until now every prediction was off)",
                 file=sys.stderr,
                 flush=True,
             )
-            self.clock.adopt_speed(round(speed, 2), t, now)
+            self.clock.adopt_speed(adopted, t, now)
 
     def _warn_spacing(self, gap: int) -> None:
         if not self._rate_warned:
@@ -301,14 +323,7 @@ class ControllerDaemon:
     def _answer(self, t: float, t_us: int, received: bytes, now: float) -> None:
         """Lockstep, and real time until the clock is ready: the command for the state's
         own time, echoing its stamp."""
-        out = self.fc.command(t)
-        command = wire.encode_actuator_controls(
-            self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
-        )
-        self.plant.send(command)
-        # --- off the critical path: the plant is integrating now
-        self._answered_us, self._last_frame = t_us, command
-        self._after_step(received, out, command, now)
+        self._send(t, t_us, received, now)
 
     def _tick(self, now: float) -> None:
         """Real time: the command for the period it will act in, predicted to it."""
@@ -317,20 +332,24 @@ class ControllerDaemon:
         t = clock.acting_time(now + self._compute_s, newest)
         if fc.t is not None and t < fc.t + 0.5 * self.dt:
             t = fc.t + self.dt  # one command per period, in order
+        self._next_tick = clock.send_time(t + self.dt) - self._compute_s
         if t - newest > MAX_HORIZON_S:
             self.beyond_horizon += 1
-            self._next_tick = clock.send_time(t + self.dt) - self._compute_s
             return
-        out = fc.command(t)
+        self._send(t, wire.sim_time_usec(t), None, now)
+        self._compute_s += 0.05 * ((time.perf_counter() - now) - self._compute_s)
+        self.horizons.append(t - newest)
+
+    def _send(self, t: float, t_us: int, received: bytes | None, now: float) -> None:
+        """The command acting from plant time t, stamped t_us; then the record, the
+        telemetry and the zenoh state, while the plant integrates."""
+        out = self.fc.command(t)
         command = wire.encode_actuator_controls(
-            self.mav, wire.sim_time_usec(t), out.omega, self.omega_max, True, False
+            self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
         )
         self.plant.send(command)
-        sent = time.perf_counter()
-        self._compute_s += 0.05 * ((sent - now) - self._compute_s)
-        self.horizons.append(t - newest)
-        self._next_tick = clock.send_time(t + self.dt) - self._compute_s
-        self._after_step(None, out, command, now)
+        self._answered_us, self._last_frame = t_us, command
+        self._after_step(received, out, command, now)
 
     def _after_step(
         self, received: bytes | None, out: ControlOutput, sent: bytes, now: float
@@ -349,7 +368,7 @@ class ControllerDaemon:
                 self.gcs.send(f)
                 if tlog is not None:
                     tlog.write(f)
-        flown = self.fc.t - self._t_first + self.dt
+        flown = self.flown
         duration = self.cfg.duration
         if self.progress is not None and duration is not None and k % self._per_second == 0:
             self.progress(min(flown, duration), duration)
@@ -376,13 +395,16 @@ class ControllerDaemon:
         )
         old, self.fc = self.fc, self._new_flight(self.fc.vehicle, self.fc.gains)
         old.close()
+        self.failsafe = False  # the new flight starts with this state
         self.recorder = self._new_recorder()
         self.steps = 0
         self.clock.reset()
         self.health.restart()
         self._next_tick = None
         self._answered_us = -1
+        self._old = (-1, 0)
         self._syncs.clear()
+        self._speed = SpeedMeter()
 
     def _enter_failsafe(self, now: float) -> None:
         self.failsafe = True
@@ -390,15 +412,18 @@ class ControllerDaemon:
         self._next_tick = None
         print(
             f"controller: failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
-            f"t = {self._newest_us / 1e6:.3f} s); not commanding",
+            f"t = {self._newest_t():.3f} s); not commanding",
             file=sys.stderr,
             flush=True,
         )
         self._heartbeat(now, force=True)
         if self.zenoh is not None:
             self.zenoh.publish_status(
-                "failsafe", reason="no state from the plant", t=self._newest_us / 1e6
+                "failsafe", reason="no state from the plant", t=self._newest_t()
             )
+
+    def _newest_t(self) -> float:
+        return (self.health.newest_us or 0) * 1e-6
 
     def _leave_failsafe(self, state: VehicleState, now: float) -> None:
         self.failsafe = False
@@ -467,9 +492,7 @@ class ControllerDaemon:
             return
         self._next_timesync = now + TIMESYNC_S
         stamp = time.perf_counter_ns()
-        self._syncs[stamp] = None
-        while len(self._syncs) > _OUTSTANDING_SYNCS:
-            self._syncs.popitem(last=False)
+        self._syncs.append(stamp)
         self.plant.send(wire.encode_timesync(self.mav, 0, stamp))
 
     # --- loop -----------------------------------------------------------------------------------
@@ -547,17 +570,16 @@ class ControllerDaemon:
             return None
         m = flight_metrics(self.recorder.arrays(), self.dt)
         wall = self._last_state_wall - (self._first_wall or self._last_state_wall)
-        span = self.fc.t - self._t_first + self.dt
+        span = self.flown
         m["wall_time_s"] = wall
         m["realtime_factor"] = span / wall if wall > 0 else None
         return m
 
     def summary(self) -> str:
         """The final line: `controller: summary key=value ...` (tests parse it)."""
-        flown = 0.0 if self.fc.t is None else self.fc.t - self._t_first + self.dt
         fields = {
             "steps": self.steps,
-            "sim_s": f"{flown:.3f}",
+            "sim_s": f"{self.flown:.3f}",
             **self.health.totals(),
             "invalid": self.invalid,
             "failsafes": self.failsafes,

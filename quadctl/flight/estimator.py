@@ -51,9 +51,10 @@ class StateEstimator:
         self.innovation: Vec3 = (0.0, 0.0, 0.0)  # v − v_predicted at the last step
 
     def reset(self, state: VehicleState) -> None:
+        """Start at `state`: a step at its own time then returns it unchanged."""
         self._p = list(state.position)
         self._v = list(state.velocity)
-        self._t = None
+        self._t = state.t
         self.innovation = (0.0, 0.0, 0.0)
 
     def step(self, measured: VehicleState, acceleration: Vec3) -> VehicleState:

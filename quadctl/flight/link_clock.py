@@ -31,8 +31,7 @@ ARRIVAL_PHASE = 0.5  # aim commands at this fraction of the plant's period
 _WINDOW_S = 1.0  # the arrival minimum looks back this far
 _SYNC_WINDOW_S = 2.0  # and the TIMESYNC samples (20 Hz: 40 round trips)
 _UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
-_DELAYS = 500  # arrivals kept for the medians
-_SPEED_SPAN_S = 0.5  # the plant's speed is judged over at least this long
+_DELAYS = 500  # arrivals kept for the medians (1 s at 500 Hz)
 
 
 class LinkClock:
@@ -53,7 +52,7 @@ class LinkClock:
         the state stamped t that arrived at `wall`."""
         self.speed = speed
         self._forget()
-        self.on_state(t, wall)
+        self._arrival(t, wall)
 
     def _forget(self) -> None:
         self._offsets: collections.deque[float] = collections.deque(maxlen=_DELAYS)
@@ -66,7 +65,6 @@ class LinkClock:
         self.uplink = 0.0  # d↑, s
         self.downlink = 0.0  # median d↓, s
         self.round_trip: float | None = None  # median TIMESYNC round trip, s
-        self._first: tuple[float, float] | None = None  # the first arrival (t, wall)
 
     @property
     def ready(self) -> bool:
@@ -79,14 +77,18 @@ class LinkClock:
 
     def on_state(self, t: float, wall: float) -> None:
         """A new state (stamped later than any before) arrived at `wall`."""
-        offset = wall - t / self.speed
         self.arrivals += 1
-        if self._first is None:
-            self._first = (t, wall)
+        self._arrival(t, wall)
+
+    def _arrival(self, t: float, wall: float) -> None:
+        offset = wall - t / self.speed
         self._offsets.append(offset)
         half = 0.5 * _WINDOW_S
         if self._block_start is None or wall - self._block_start >= half:
-            self._previous_min, self._block_min = self._block_min, offset
+            # the block just ended becomes the previous one, unless it ended a window ago
+            late = self._block_start is None or wall - self._block_start >= _WINDOW_S
+            self._previous_min = math.inf if late else self._block_min
+            self._block_min = offset
             self._block_start = wall
         elif offset < self._block_min:
             self._block_min = offset
@@ -102,8 +104,8 @@ class LinkClock:
         self._update(received)
 
     def age(self, t: float, wall: float) -> float:
-        """How old the state stamped `t` is at `wall`, in plant seconds."""
-        return self.plant_time(wall) - t
+        """How long ago (wall-clock seconds) the plant sent the state stamped `t`."""
+        return (self.plant_time(wall) - t) / self.speed
 
     def _update(self, wall: float) -> None:
         self._next_update = wall + _UPDATE_S
@@ -124,13 +126,6 @@ class LinkClock:
             else:
                 self.uplink = self.downlink
 
-    def measured_speed(self, t: float, wall: float) -> float | None:
-        """The plant's simulated seconds per wall second since the first arrival (None
-        before `_SPEED_SPAN_S` of it): what `speed` should be."""
-        if self._first is None or wall - self._first[1] < _SPEED_SPAN_S:
-            return None
-        return (t - self._first[0]) / (wall - self._first[1])
-
     def plant_time(self, wall: float) -> float:
         """The plant's simulated clock now, P(wall)."""
         return self.speed * (wall - self.w0)
@@ -146,6 +141,34 @@ class LinkClock:
         """When a command for the period starting at `t` should leave, to reach the plant
         at `ARRIVAL_PHASE` of that period."""
         return self.w0 + (t + ARRIVAL_PHASE * self.period) / self.speed - self.uplink
+
+
+class SpeedMeter:
+    """The plant's simulated seconds per wall-clock second: the least-squares slope of the
+    arrivals (wall against stamp), so the link's jitter averages out."""
+
+    def __init__(self, span: float = 0.5):
+        self.span = span
+        self._n = 0
+        self._sums = [0.0, 0.0, 0.0, 0.0]  # Σt, Σw, Σt², Σtw (relative to the first)
+        self._origin: tuple[float, float] | None = None
+
+    def add(self, t: float, wall: float) -> float | None:
+        """One arrival; the speed once `span` wall seconds have been seen, else None."""
+        if self._origin is None:
+            self._origin = (t, wall)
+        t, w = t - self._origin[0], wall - self._origin[1]
+        s = self._sums
+        self._n += 1
+        s[0] += t
+        s[1] += w
+        s[2] += t * t
+        s[3] += t * w
+        if w < self.span:
+            return None
+        n = self._n
+        slope = (n * s[3] - s[0] * s[1]) / (n * s[2] - s[0] * s[0])  # wall seconds per t
+        return 1.0 / slope
 
 
 _HEALTH_WINDOW_S = 1.0
@@ -173,6 +196,11 @@ class LinkHealth:
         )
         self._next_mark = -math.inf
         self._last_wall = -math.inf
+
+    @property
+    def newest_us(self) -> int | None:
+        """The newest stamp received."""
+        return self._newest_us
 
     def on_state(self, t_us: int, wall: float) -> str:
         """'new', 'duplicate' or 'reordered' for a state stamped t_us arriving at `wall`."""
@@ -204,6 +232,7 @@ class LinkHealth:
         return "reordered"
 
     def add_age(self, age: float) -> None:
+        """How long the newest state took to arrive (wall-clock seconds)."""
         self._ages.append(age)
 
     def restart(self) -> None:
@@ -212,8 +241,8 @@ class LinkHealth:
         self._seen = [-1] * _SEEN
 
     def snapshot(self) -> dict:
-        """About the last second: states per second, loss, reordered and duplicated states,
-        age on arrival p50/p99 (ms, of the last 500 states)."""
+        """About the last second: states per second, loss, reordered and duplicated states;
+        age on arrival p50/p99 (wall-clock ms) of the last 500 states."""
         marks = self._marks
         if not marks:
             return {"states_per_s": 0.0, "loss": 0.0, "reordered": 0, "duplicates": 0}

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
 
-from plant.dynamics import Quadrotor
+from plant.dynamics import Quadrotor, state_vector
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
 
@@ -52,6 +52,11 @@ class CommandHistory:
         i = bisect_right(self._times, t + 0.5e-6)  # time stamps are whole µs
         return self._omegas[i - 1] if i else _OFF
 
+    @property
+    def last_time(self) -> float | None:
+        """The time the last command acts from."""
+        return self._times[-1] if self._times else None
+
     def clear(self) -> None:
         self._times.clear()
         self._omegas.clear()
@@ -63,7 +68,6 @@ class StatePredictor:
     def __init__(self, vehicle: VehicleParams, period: float):
         self.period = period
         self.model = Quadrotor(vehicle, period)
-        self.steps = 0  # model steps taken, all predictions together
 
     def predict(
         self, state: VehicleState, t: float, history: CommandHistory, disturbance: Vec3 = ZERO3
@@ -72,15 +76,10 @@ class StatePredictor:
         if n <= 0:
             return state
         model = self.model
-        (phi, theta, psi), (p, q, r) = state.attitude, state.rates
-        (x, y, z), (vx, vy, vz) = state.position, state.velocity
         start = state.t
-        model.reset(
-            [phi, theta, psi, p, q, r, x, y, z, vx, vy, vz], history.at(start - self.period)
-        )
+        model.reset(state_vector(state), history.at(start - self.period))
         for k in range(n):
             model.step(history.at(start + k * self.period), ZERO3, disturbance)
-        self.steps += n
         s = model.x
         return VehicleState(
             t, (s[6], s[7], s[8]), (s[9], s[10], s[11]), (s[0], s[1], s[2]), (s[3], s[4], s[5])
