@@ -262,13 +262,20 @@ def state_values_finite(v: tuple) -> bool:
 # --- controller -> plant ------------------------------------------------------------------
 
 
-def controls_from_omega(omega, omega_max: float) -> list[float]:
+_UNUSED_CONTROLS = (0.0,) * (N_CONTROLS - MOTORS)
+
+
+def controls_from_omega(omega, omega_max: float) -> tuple[float, ...]:
     """Motor speeds (rad/s, motors 1..4) -> the 16 controls, ωᵢ/ω_max clamped to [0, 1]."""
     inv = 1.0 / omega_max
-    out = [0.0] * N_CONTROLS
-    for i in range(MOTORS):
-        out[i] = _unit(omega[i] * inv)
-    return out
+    w0, w1, w2, w3 = omega
+    return (
+        _unit(w0 * inv),
+        _unit(w1 * inv),
+        _unit(w2 * inv),
+        _unit(w3 * inv),
+        *_UNUSED_CONTROLS,
+    )
 
 
 def _unit(c: float) -> float:

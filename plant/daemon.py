@@ -331,8 +331,12 @@ class PlantDaemon:
                         file=sys.stderr,
                         flush=True,
                     )
-            # a resent state's round trip was at least the timeout that fired first
-            self._rtts.append(self._resend_after if resent else self.latency[-1])
+            # A resent state has no round trip to learn from (a datagram was lost). Leaving
+            # it out truncates the samples at the timeout, 4 × p90: far in the tail, so the
+            # p90 barely moves (counting it as the timeout instead ratchets the timeout up
+            # by 4× whenever a tenth of the exchanges lose a datagram).
+            if not resent:
+                self._rtts.append(self.latency[-1])
             self._step()
             self._heartbeat(time.perf_counter())
         link.timeout = RECV_TIMEOUT_S

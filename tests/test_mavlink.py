@@ -180,13 +180,13 @@ def test_controls_and_omega_round_trip():
 
 
 def test_controls_clamped_and_nan_is_zero():
-    assert wire.controls_from_omega((-5.0, 2000.0, math.nan, 550.0), 1100.0)[:5] == [
+    assert wire.controls_from_omega((-5.0, 2000.0, math.nan, 550.0), 1100.0)[:5] == (
         0.0,
         1.0,
         0.0,
         0.5,
         0.0,
-    ]
+    )
     v = (0, 0, -0.5, 1.5, math.nan, 0.25, *([0.0] * 12), wire.ARMED)
     assert wire.actuator_command(v, 1000.0) == ((0.0, 1000.0, 0.0, 250.0), True)
 

@@ -102,6 +102,7 @@ class ControllerDaemon:
         zenoh_session=None,
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
+        self.realtime = not settings.lockstep
         self.fc = self._new_flight(vehicle, gains)
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
@@ -159,10 +160,6 @@ class ControllerDaemon:
         return FlightComputer(
             vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator
         )
-
-    @property
-    def realtime(self) -> bool:
-        return not self.cfg.lockstep
 
     @property
     def flown(self) -> float:
@@ -242,9 +239,10 @@ class ControllerDaemon:
             return
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
             self.plant.reply_to(self.plant.last_address)
-        if self.fc.started and self._restarted(t_us):
-            self._restart(state)
         newest = self.health.newest_us
+        if (self._old[1] or (newest is not None and t_us < newest)) and self._restarted(t_us):
+            self._restart(state)
+            newest = None
         kind = self.health.on_state(t_us, now)
         if kind != "new":
             if kind == "duplicate" and t_us == self._answered_us and self._next_tick is None:
@@ -281,7 +279,7 @@ class ControllerDaemon:
         """A restarted plant: two states in a row from far before the newest (one alone may
         be a datagram held up on the link), or one earlier stamp again and again."""
         newest = self.health.newest_us
-        if newest is None or t_us >= newest:
+        if not self.fc.started or newest is None or t_us >= newest:
             self._old = (-1, 0)
             return False
         stamp, count = self._old

@@ -45,15 +45,15 @@ class StateEstimator:
         if time_constant <= 0:
             raise ValueError("time_constant must be > 0")
         self.period, self.time_constant = period, time_constant
-        self._p = [0.0, 0.0, 0.0]
-        self._v = [0.0, 0.0, 0.0]
+        self._p: Vec3 = (0.0, 0.0, 0.0)
+        self._v: Vec3 = (0.0, 0.0, 0.0)
         self._t: float | None = None
         self.innovation: Vec3 = (0.0, 0.0, 0.0)  # v − v_predicted at the last step
 
     def reset(self, state: VehicleState) -> None:
         """Start at `state`: a step at its own time then returns it unchanged."""
-        self._p = list(state.position)
-        self._v = list(state.velocity)
+        self._p = state.position
+        self._v = state.velocity
         self._t = state.t
         self.innovation = (0.0, 0.0, 0.0)
 
@@ -63,17 +63,16 @@ class StateEstimator:
         dt = elapsed(measured.t, self._t, self.period)
         self._t = measured.t
         k = min(1.0, dt / self.time_constant)
-        p, v, a = self._p, self._v, acceleration
-        pm, vm = measured.position, measured.velocity
-        innovation = [0.0, 0.0, 0.0]
-        for i in range(3):
-            pi = p[i] + v[i] * dt + 0.5 * a[i] * dt * dt
-            vi = v[i] + a[i] * dt
-            innovation[i] = dv = vm[i] - vi
-            p[i] = pi + k * (pm[i] - pi)
-            v[i] = vi + k * dv
-        self.innovation = (innovation[0], innovation[1], innovation[2])
-        return measured._replace(position=(p[0], p[1], p[2]), velocity=(v[0], v[1], v[2]))
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self._p, self._v, acceleration
+        (mx, my, mz), (nx, ny, nz) = measured.position, measured.velocity
+        h = 0.5 * dt * dt
+        px, py, pz = px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h
+        vx, vy, vz = vx + ax * dt, vy + ay * dt, vz + az * dt
+        dx, dy, dz = nx - vx, ny - vy, nz - vz  # the innovation: measured − predicted
+        self.innovation = (dx, dy, dz)
+        p = self._p = (px + k * (mx - px), py + k * (my - py), pz + k * (mz - pz))
+        v = self._v = (vx + k * dx, vy + k * dy, vz + k * dz)
+        return measured._replace(position=p, velocity=v)
 
 
 #: An accelerometer reading exactly zero on this many states in a row while the thrust

@@ -246,6 +246,9 @@ class ReferenceManager:
         return ref
 
     def _note_time(self, t: float) -> None:
+        if self.lockstep:  # the simulated rate only sizes the real-time planning margin
+            self._set_time(t)
+            return
         now = time.monotonic()
         if self._clock is None:
             self._clock = (t, now)
@@ -253,6 +256,9 @@ class ReferenceManager:
             t0, w0 = self._clock
             self._rate = max(0.1, (t - t0) / (now - w0))
             self._clock = (t, now)
+        self._set_time(t)
+
+    def _set_time(self, t: float) -> None:
         if self._t is None:  # the planner waits for the first time
             with self._cv:
                 self._t = t
