@@ -5,6 +5,10 @@ work. The UDP hot path then uses the socket directly: pymavlink's `mavudp.write`
 mode sends to every address that ever wrote to it (a fault injector too), and its
 `recv_msg` does per-message bookkeeping quadctl does not need. Frames are built and parsed
 by `bridge.mavlink`; this module only moves bytes, and writes .tlog files.
+
+A link with a signing key (`bridge.signing`) is the security boundary: it signs every frame
+it sends, and what it receives reaches its caller only once verified. A refused datagram
+is as if it never came: no peer address, no counter but the verifier's refusal counters.
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ os.environ["MAVLINK20"] = "1"  # before importing mavutil: MAVLink 2 framing
 
 from pymavlink import mavutil
 
+from bridge.signing import SIGNED, Signer, Verifier
+
 RECV_BYTES = 65535
+SIGNED_MAGIC = 0xFD  # a MAVLink 2 frame, which may carry the signed flag
 #: Lockstep links poll this long before sleeping: longer than either side's turnaround.
 LOCKSTEP_SPIN_S = 0.001
 _LISTEN_SCHEMES = ("udpin:", "udp:")
@@ -61,7 +68,13 @@ class Link:
     """
 
     def __init__(
-        self, url: str, timeout: float, system: int = 1, component: int = 1, spin: float = 0.0
+        self,
+        url: str,
+        timeout: float,
+        system: int = 1,
+        component: int = 1,
+        spin: float = 0.0,
+        signing: tuple[Signer, Verifier] | None = None,
     ):
         if url.startswith(_LISTEN_SCHEMES):
             _check_port_free(url)
@@ -82,6 +95,9 @@ class Link:
             self._server = conn.udp_server
         self.sent = 0
         self.received = 0
+        self.signer, self.verifier = signing if signing is not None else (None, None)
+        self.peer_signs = False  # without a key: a signed frame came (a keyed peer)
+        self._said: set[str] = set()
 
     @property
     def is_server(self) -> bool:
@@ -121,35 +137,84 @@ class Link:
         if fd is None or select.select([fd], [], [], self.timeout)[0]:
             data = self.conn.recv()
             if data:
-                self.received += 1
-                return bytes(data)
+                data = self._accept(bytes(data), stream=True)
+                if data:
+                    self.received += 1
+                return data
             if fd is None:
                 time.sleep(self.timeout)
         return None
 
     def _recv_now(self, sock: socket.socket) -> bytes | None:
         try:
-            data, self.last_address = sock.recvfrom(RECV_BYTES)
+            data, address = sock.recvfrom(RECV_BYTES)
         except (BlockingIOError, ConnectionRefusedError):
             return None  # refused: an ICMP error from an earlier send, not data
-        self.received += 1
+        data = self._accept(data)
+        if data:
+            self.last_address = address
+            self.received += 1
         return data
 
-    def send(self, frame: bytes) -> None:
-        """Send one or more frames; a UDP server without a peer drops them. Transient send
-        errors (peer not listening yet, no route) are dropped too, as on any UDP link."""
+    def _accept(self, data: bytes, stream: bool = False) -> bytes:
+        """What of `data` the link lets through: with a key, the verified frames only
+        (b"" if none); without, everything (noting a signed frame: the peer has a key)."""
+        if self.verifier is not None:
+            return self.verifier.filter(data, stream)
+        if len(data) > 2 and data[0] == SIGNED_MAGIC and data[2] & SIGNED:
+            self.peer_signs = True
+        return data
+
+    def send(self, frame: bytes) -> bytes:
+        """Send one or more frames (signed first, with a key) and return what was sent; a
+        UDP server without a peer drops them. Transient send errors (peer not listening
+        yet, no route) are dropped too, as on any UDP link."""
+        if self.signer is not None:
+            frame = self.signer.sign(frame)
         if self.is_server:
             if self.peer is None:
-                return
+                return frame
             try:
                 self._sock.sendto(frame, self.peer)
             except OSError:
-                return
+                return frame
         else:
             self.conn.write(frame)  # mavutil swallows socket errors itself
         self.sent += 1
+        return frame
+
+    def signing_notices(self) -> list[str]:
+        """What is wrong with signing on this link, each said once (call it now and then):
+        frames refused as unsigned, badly signed or replayed, or a peer that signs while
+        this side has no key."""
+        said, out = self._said, []
+        v = self.verifier
+        if v is not None:
+            if v.unsigned and "unsigned" not in said:
+                out.append(
+                    f"refusing unsigned frames on {self.url} ({v.unsigned} so far): does the "
+                    "other side have the same --signing-key?"
+                )
+            if v.bad_signature and "bad_signature" not in said:
+                out.append(
+                    f"refusing frames on {self.url} whose signature does not verify "
+                    f"({v.bad_signature} so far): a different key, or forged"
+                )
+            if v.replayed and "replayed" not in said:
+                out.append(f"refusing replayed or stale frames on {self.url} ({v.replayed} so far)")
+        elif self.peer_signs and "peer_signs" not in said:
+            out.append(
+                f"the peer on {self.url} signs its frames and this side has no --signing-key: "
+                "its frames are not checked here, and ours will be refused there"
+            )
+            said.add("peer_signs")
+        if v is not None:
+            said.update(k for k, n in v.counters().items() if n)
+        return out
 
     def close(self) -> None:
+        if self.signer is not None:
+            self.signer.close()
         self.conn.close()
 
 

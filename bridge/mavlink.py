@@ -71,6 +71,8 @@ _ZERO_CONTROLS = (0.0,) * N_CONTROLS
 _V2_MAGIC = mavlink2.PROTOCOL_MARKER_V2
 _V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id
 _V2_OVERHEAD = 12  # header 10 + CRC 2
+_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
+_SIGNATURE_BYTES = 13  # after the CRC of a signed frame
 
 
 def sim_time_usec(t: float) -> int:
@@ -127,11 +129,17 @@ class WireLayout:
         return body + crc.to_bytes(2, "little")
 
     def unpack(self, frame: bytes) -> tuple | None:
-        """Wire values of `frame` if it is exactly one unsigned, CRC-valid MAVLink 2 frame of
-        this message; None otherwise (the caller falls back to pymavlink)."""
-        plen = frame[1]
+        """Wire values of `frame` if it is exactly one CRC-valid MAVLink 2 frame of this
+        message (signed or not: the link has verified a signature already); None otherwise
+        (the caller falls back to pymavlink)."""
+        plen, flags = frame[1], frame[2]
         n = plen + _V2_OVERHEAD
-        if len(frame) != n or frame[2] != 0 or plen > self.size:
+        if flags:
+            if flags != _SIGNED or len(frame) != n + _SIGNATURE_BYTES:
+                return None
+        elif len(frame) != n:
+            return None
+        if plen > self.size:
             return None
         if mcrf4xx(frame[1 : n - 2] + self._crc_extra) != frame[n - 2] | frame[n - 1] << 8:
             return None

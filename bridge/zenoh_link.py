@@ -40,9 +40,11 @@ def make_config(
         if not path.is_file():
             raise ZenohConfigError(f"--zenoh-config: {config_file}: no such file")
         try:
-            return zenoh.Config.from_file(str(path))
+            config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises ZError with the parser's message
             raise ZenohConfigError(f"--zenoh-config: {config_file}: {exc}") from None
+        _resolve_files(config, path)
+        return config
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -57,6 +59,32 @@ def make_config(
                 f"{DEFAULT_ENDPOINT}"
             ) from None
     return config
+
+
+#: The settings that name files (TLS certificates and keys, the password dictionary).
+FILE_SETTINGS = (
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/auth/usrpwd/dictionary_file",
+)
+
+
+def _resolve_files(config: zenoh.Config, path: Path) -> None:
+    """Relative file names in a configuration are relative to its file (zenoh would take
+    them relative to the working directory); each must exist."""
+    for key in FILE_SETTINGS:
+        value = json.loads(config.get_json(key))
+        if value is None:
+            continue
+        target = Path(value)
+        if not target.is_absolute():
+            target = path.parent / target
+        if not target.is_file():
+            raise ZenohConfigError(f"--zenoh-config: {path}: {key}: no such file {target}")
+        config.insert_json5(key, json.dumps(str(target.resolve())))
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:

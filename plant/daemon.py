@@ -265,6 +265,11 @@ class PlantDaemon:
                     wire.mavlink2.MAV_STATE_ACTIVE,
                 )
             )
+            self._say_signing_notices()
+
+    def _say_signing_notices(self) -> None:
+        for notice in self.link.signing_notices():
+            print(f"plant: {notice}", file=sys.stderr, flush=True)
 
     def _wait_for_controller(self) -> bool:
         """Block until a controller has contacted the plant; False if stopped first."""
@@ -280,6 +285,7 @@ class PlantDaemon:
                     file=sys.stderr,
                     flush=True,
                 )
+                self._say_signing_notices()
         return True
 
     # --- loops -------------------------------------------------------------------------------
@@ -433,6 +439,8 @@ class PlantDaemon:
             **self.decoder.counters(),
             "ignored": self.ignored,
         }
+        if self.link.verifier is not None:
+            fields.update(self.link.verifier.counters())
         for q in (0.5, 0.9, 0.99):
             value = _percentile(self.latency, q)
             if value is not None:

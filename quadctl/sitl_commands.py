@@ -11,6 +11,7 @@ import dataclasses
 import signal
 import sys
 import time
+from pathlib import Path
 
 from quadctl.cli import (
     UsageError,
@@ -159,6 +160,50 @@ def _home(args):
     return args.home or DEFAULT_HOME
 
 
+def _add_signing(p: argparse.ArgumentParser, gcs: bool = False) -> None:
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing on the plant link: FILE holds 32 raw bytes, 64 hex "
+        "characters or a passphrase (the key is its SHA-256, as MAVProxy and QGroundControl "
+        "derive it); every frame sent is signed, every frame received must verify. The file "
+        "must not be readable by others (chmod 600); `quadctl secure init` makes one",
+    )
+    if gcs:
+        p.add_argument(
+            "--gcs-signing-key",
+            metavar="FILE",
+            help="signing on the GCS link, when its key differs (default: --signing-key)",
+        )
+
+
+def _signing(path: str | None):
+    """The (Signer, Verifier) of a link keyed by the file `path`, or None."""
+    if path is None:
+        return None
+    from bridge.signing import SigningKeyError, link_signing
+
+    try:
+        return link_signing(path)
+    except SigningKeyError as exc:
+        raise UsageError(str(exc)) from None
+
+
+_LOOPBACK = ("127.", "localhost", "[::1]", "::1")
+
+
+def _check_exposure(listen: str, signed: bool, allow_unsigned: bool) -> None:
+    """A plant reachable from other hosts takes motor commands from any of them: only with
+    a signing key, unless the user says otherwise."""
+    host = listen.split(":", 1)[1] if ":" in listen else listen
+    if signed or allow_unsigned or host.startswith(_LOOPBACK):
+        return
+    raise UsageError(
+        f"--listen {listen} takes motor commands from any host that can reach it: give "
+        "--signing-key FILE (`quadctl secure init DIR` makes one), or --allow-unsigned"
+    )
+
+
 # --- plant ----------------------------------------------------------------------------------
 
 
@@ -184,9 +229,11 @@ def cmd_plant(args) -> int:
         out=args.out,
         accelerometer=not args.no_accelerometer,
     )
+    _check_exposure(settings.listen, args.signing_key is not None, args.allow_unsigned)
+    signing = _signing(args.signing_key)
     try:
         spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
-        link = Link(settings.listen, RECV_TIMEOUT_S, settings.system, spin=spin)
+        link = Link(settings.listen, RECV_TIMEOUT_S, settings.system, spin=spin, signing=signing)
     except LinkError as exc:
         raise UsageError(str(exc)) from None
     return PlantDaemon(vehicle, settings, link).run()
@@ -246,6 +293,13 @@ def _add_plant(sub) -> None:
         action="store_true",
         help="leave xacc/yacc/zacc at 0, as a plant without an accelerometer does",
     )
+    _add_signing(p)
+    p.add_argument(
+        "--allow-unsigned",
+        action="store_true",
+        help="listen on a non-loopback address without --signing-key (anyone who can "
+        "reach the port can then fly the vehicle)",
+    )
     p.set_defaults(func=cmd_plant)
 
 
@@ -275,14 +329,16 @@ def cmd_controller(args) -> int:
         volume=args.flight_volume or DEFAULT_VOLUME,
     )
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
+    plant_signing = _signing(args.signing_key)
+    gcs_signing = _signing(args.gcs_signing_key or args.signing_key)
     links = []
     try:
         spin = LOCKSTEP_SPIN_S if settings.lockstep else 0.0
-        plant = Link(plant_url, RECV_TIMEOUT_S, settings.system, spin=spin)
+        plant = Link(plant_url, RECV_TIMEOUT_S, settings.system, spin=spin, signing=plant_signing)
         links.append(plant)
         gcs = None
         if args.gcs != "none":
-            gcs = Link(args.gcs, RECV_TIMEOUT_S, settings.system)
+            gcs = Link(args.gcs, RECV_TIMEOUT_S, settings.system, signing=gcs_signing)
             links.append(gcs)
         tlog = TlogWriter(args.tlog) if args.tlog else None
     except LinkError as exc:
@@ -427,6 +483,7 @@ def _add_controller(sub) -> None:
     p.add_argument(
         "--no-zenoh", action="store_true", help="MAVLink only: no zenoh session, no commands"
     )
+    _add_signing(p, gcs=True)
     p.set_defaults(func=cmd_controller)
 
 
@@ -440,6 +497,10 @@ def cmd_up(args) -> int:
     _speed_factor(args)
     _vehicle_name(args.vehicle)
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
+    _check_secure(args)
+    from quadctl.up import signing_key
+
+    _signing(signing_key(args))  # a bad key file: one error line, nothing started
     try:  # likewise a bad zenoh option
         make_config(args.zenoh_config, listen=None if args.zenoh_config else args.zenoh_endpoint)
     except ZenohConfigError as exc:
@@ -449,6 +510,24 @@ def cmd_up(args) -> int:
     if args.lockstep and args.realtime:
         raise UsageError("--lockstep and --realtime exclude each other")
     return fly_up(args)
+
+
+def _check_secure(args) -> None:
+    """`up --secure DIR`: a directory `quadctl secure init` wrote, and no other security
+    option beside it."""
+    if not args.secure:
+        return
+    from quadctl.secure import KEY_FILE
+
+    for option in ("zenoh_config", "zenoh_endpoint", "signing_key"):
+        if getattr(args, option):
+            raise UsageError(f"--secure and --{option.replace('_', '-')} exclude each other")
+    for name in (KEY_FILE, "router.json5", "controller.json5", "sender.json5"):
+        if not (Path(args.secure) / name).is_file():
+            raise UsageError(
+                f"--secure {args.secure}: no {name} there (write it with "
+                f"`quadctl secure init {args.secure}`)"
+            )
 
 
 def _add_up(sub) -> None:
@@ -506,6 +585,14 @@ def _add_up(sub) -> None:
         action="store_true",
         help="keep lockstep in an open-ended run (hover without --duration runs in real time)",
     )
+    _add_signing(p)
+    p.add_argument(
+        "--secure",
+        metavar="DIR",
+        help="fly with the setup `quadctl secure init DIR` wrote: MAVLink 2 signing on the "
+        "plant and GCS links, and a zenoh router with TLS, passwords and ACL, which the "
+        "controller joins (send with --zenoh-config DIR/sender.json5)",
+    )
     p.set_defaults(func=cmd_up)
 
 
@@ -515,7 +602,7 @@ def _add_up(sub) -> None:
 def cmd_router(args) -> int:
     from quadctl.zenoh_router import run_router
 
-    return run_router(args.listen)
+    return run_router(args.listen, args.zenoh_config)
 
 
 def _add_router(sub) -> None:
@@ -529,7 +616,13 @@ def _add_router(sub) -> None:
         "--listen",
         action="append",
         metavar="ENDPOINT",
-        help="zenoh endpoint to listen on, repeatable (default tcp/0.0.0.0:7447)",
+        help="zenoh endpoint to listen on, repeatable (default tcp/0.0.0.0:7447, or the config's)",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE.json5",
+        help="the router's zenoh configuration (TLS, user/password, ACL: the router.json5 "
+        "of `quadctl secure init`); file names in it are relative to it",
     )
     p.set_defaults(func=cmd_router)
 
@@ -666,10 +759,63 @@ def _add_impair(sub) -> None:
     p.set_defaults(func=cmd_impair)
 
 
+# --- secure ---------------------------------------------------------------------------------
+
+
+def cmd_secure_init(args) -> int:
+    from quadctl.secure import SecureInitError, init, usage
+
+    try:
+        init(args.dir, args.host or [], args.listen, args.connect, args.force)
+    except SecureInitError as exc:
+        raise UsageError(str(exc)) from None
+    print(usage(args.dir))
+    return 0
+
+
+def _add_secure(sub) -> None:
+    from quadctl.secure import DEFAULT_CONNECT, DEFAULT_LISTEN
+
+    p = sub.add_parser(
+        "secure",
+        help="make the keys, certificates and configs of a secured setup",
+        description="Security setup (SPEC §7): `secure init DIR` writes a MAVLink 2 signing "
+        "key, a certificate authority with a certificate for each zenoh role (router, "
+        "controller, sender, watcher), the router's passwords and the zenoh configurations "
+        "(TLS with mutual authentication, user/password, ACL), every file 0600.",
+    )
+    actions = p.add_subparsers(dest="action", metavar="ACTION", parser_class=type(p))
+    actions.required = True
+    q = actions.add_parser("init", help="write a secured setup into DIR")
+    q.add_argument("dir", metavar="DIR")
+    q.add_argument(
+        "--host",
+        action="append",
+        metavar="NAME",
+        help="a further host name or address the certificates are valid for, repeatable "
+        "(e.g. the router's container name); localhost and 127.0.0.1 always are",
+    )
+    q.add_argument(
+        "--listen",
+        default=DEFAULT_LISTEN,
+        metavar="ENDPOINT",
+        help=f"where the router listens (default {DEFAULT_LISTEN})",
+    )
+    q.add_argument(
+        "--connect",
+        default=DEFAULT_CONNECT,
+        metavar="ENDPOINT",
+        help=f"where the clients find the router (default {DEFAULT_CONNECT})",
+    )
+    q.add_argument("--force", action="store_true", help="replace an existing setup in DIR")
+    q.set_defaults(func=cmd_secure_init)
+
+
 def add_sitl_commands(sub) -> None:
-    """Register `plant`, `controller`, `up`, `router` and `impair` on the subparsers."""
+    """Register `plant`, `controller`, `up`, `router`, `impair` and `secure`."""
     _add_plant(sub)
     _add_controller(sub)
     _add_up(sub)
     _add_router(sub)
     _add_impair(sub)
+    _add_secure(sub)

@@ -33,6 +33,8 @@ CONTROLLER_RECORD_FILE = "controller_record.npz"
 
 def _port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
     probe = socket.socket(socket.AF_INET, kind)
+    if kind == socket.SOCK_STREAM:  # as servers bind: closed connections (TIME_WAIT) don't count
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         probe.bind((host, port))
     except OSError as exc:
@@ -95,6 +97,8 @@ def _zenoh_options(args) -> list[str]:
     if args.flight_volume is not None:
         v = args.flight_volume
         options += ["--flight-volume", f"{v.x_max!r},{v.y_max!r},{v.z_min!r},{v.z_max!r}"]
+    if args.secure:
+        return [*options, "--zenoh-config", str(Path(args.secure) / "controller.json5")]
     if args.zenoh_config:
         return [*options, "--zenoh-config", args.zenoh_config]
     endpoint = args.zenoh_endpoint
@@ -159,6 +163,10 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         speed = ["--speed-factor", repr(args.speed_factor or 1.0)]
         plant += ["--realtime", *speed]
         controller += ["--realtime", *speed]
+    key = signing_key(args)
+    if key is not None:
+        plant += ["--signing-key", key]
+        controller += ["--signing-key", key]
     return plant, controller
 
 
@@ -183,6 +191,50 @@ def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
     return metrics
 
 
+def signing_key(args) -> str | None:
+    """The MAVLink signing key file of both links: --signing-key, or the secure setup's."""
+    if args.secure:
+        from quadctl.secure import KEY_FILE
+
+        return str(Path(args.secure) / KEY_FILE)
+    return args.signing_key
+
+
+def _router_endpoint(config_file: Path) -> tuple[str, int]:
+    """Host and port of the first endpoint a router configuration listens on."""
+    from bridge.zenoh_link import make_config
+
+    endpoint = json.loads(make_config(str(config_file)).get_json("listen/endpoints"))[0]
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def _start_router(secure: str) -> subprocess.Popen:
+    """The secure setup's router, once it accepts connections."""
+    config = Path(secure) / "router.json5"
+    host, port = _router_endpoint(config)
+    if not _port_free(port, host, socket.SOCK_STREAM):
+        raise UsageError(f"the router's port {host}:{port} ({config}) is already in use")
+    router = subprocess.Popen(
+        [sys.executable, "-m", "quadctl", "router", "--zenoh-config", str(config)],
+        stdin=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while _port_free(port, host, socket.SOCK_STREAM):
+        if router.poll() is not None:
+            raise UsageError(f"the router exited with status {router.returncode}")
+        if time.monotonic() > deadline:
+            router.kill()
+            raise UsageError(f"the router did not listen on {host}:{port} in {START_TIMEOUT_S:g} s")
+        time.sleep(0.02)
+    print(
+        f"up: secured: signed MAVLink, zenoh over TLS; send commands with "
+        f"--zenoh-config {Path(secure) / 'sender.json5'}",
+        file=sys.stderr,
+    )
+    return router
+
+
 def realtime(args) -> bool:
     """Real time when asked, and for open-ended runs (hover until stopped, for flying from
     another shell) unless --lockstep is given."""
@@ -197,15 +249,18 @@ def fly_up(args) -> int:
     plant_cmd, controller_cmd = _commands(args, port, out)
     procs: list[subprocess.Popen] = []
     interrupted = False
+    controller: subprocess.Popen | None = None
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL)
         procs.append(plant)
         _wait_bound(port, plant)
+        if args.secure:
+            procs.append(_start_router(args.secure))
         controller = subprocess.Popen(
             controller_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True
         )
-        procs.append(controller)
+        procs.insert(1, controller)  # stopped before the router, which carries its last words
         while controller.poll() is None:
             if plant.poll() is not None and plant.returncode != 0:
                 raise UsageError(f"the plant failed with status {plant.returncode}")
@@ -223,7 +278,7 @@ def fly_up(args) -> int:
         finally:
             signal.signal(signal.SIGINT, previous_int)
             signal.signal(signal.SIGTERM, previous)
-    stdout = procs[1].stdout.read() if len(procs) > 1 and procs[1].stdout else ""
+    stdout = controller.stdout.read() if controller is not None and controller.stdout else ""
     statuses = [p.returncode for p in procs]
     controller_metrics = json.loads(stdout) if stdout.strip() else None
     if controller_metrics is None:

@@ -22,13 +22,28 @@ def router_config(listen: list[str] | tuple[str, ...]):
     return config
 
 
-def run_router(listen: list[str] | None) -> int:
-    """Serve until SIGINT/SIGTERM; exit status 2 when the session cannot open."""
+def run_router(listen: list[str] | None, config_file: str | None = None) -> int:
+    """Serve until SIGINT/SIGTERM; exit status 2 when the session cannot open. With
+    `config_file` (router mode, TLS, ACL: `quadctl secure init`) it replaces the default,
+    and `listen` adds endpoints to it."""
     import zenoh
 
-    endpoints = tuple(listen) if listen else DEFAULT_LISTEN
+    from bridge.zenoh_link import ZenohConfigError, make_config
+
+    if config_file is not None:
+        try:
+            config = make_config(config_file)
+        except ZenohConfigError as exc:
+            print(f"quadctl: error: {exc}", file=sys.stderr)
+            return 2
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        endpoints = tuple(json.loads(config.get_json("listen/endpoints")) or ())
+    else:
+        endpoints = tuple(listen) if listen else DEFAULT_LISTEN
+        config = router_config(endpoints)
     try:
-        session = zenoh.open(router_config(endpoints))
+        session = zenoh.open(config)
     except zenoh.ZError as exc:
         print(f"quadctl: error: router on {', '.join(endpoints)}: {exc}", file=sys.stderr)
         return 2

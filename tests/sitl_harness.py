@@ -201,12 +201,12 @@ class FakePlant:
 class Client:
     """A zenoh peer of the controller: status and state collected in the background."""
 
-    def __init__(self, endpoint: str, vehicle: str = "uav1"):
+    def __init__(self, endpoint: str | None = None, vehicle: str = "uav1", session=None):
         from bridge import schemas
         from bridge.zenoh_link import make_config, open_session
 
         self.schemas, self.keys = schemas, schemas.keys(vehicle)
-        self.session = open_session(make_config(None, connect=endpoint))
+        self.session = session or open_session(make_config(None, connect=endpoint))
         self.status: list[dict] = []
         self.states: list[dict] = []
         self._lock = threading.Lock()

@@ -65,7 +65,9 @@ TELEMETRY_HZ = 25.0
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
 RESTART_JUMP_US = 500_000  # two states this much older than the newest: the plant restarted
 RESTART_REPEATS = 3  # or one older stamp this many times in a row
+WAITING_NOTICE_S = 2.0  # no state at all this long after the start: say so, once
 LINGER_S = 0.1  # lockstep: after the last step, until the plant is this long quiet
+LINGER_MAX_S = 2.0  # and no longer
 MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
 OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
@@ -134,7 +136,8 @@ class ControllerDaemon:
         self._answered_us = -1  # lockstep: the state the cached command answers
         self._last_frame = b""
         self._last_state_wall = 0.0
-        self._last_datagram = 0.0
+        self._last_state = 0.0  # wall time of the last valid state, repeats included
+        self._finished_at: float | None = None
         self._first_wall: float | None = None
         self._t_first: float | None = None  # the flight's first state time
         self._next_heartbeat = 0.0
@@ -237,6 +240,7 @@ class ControllerDaemon:
         except (ValueError, ZeroDivisionError, OverflowError):  # e.g. a zero quaternion
             self.invalid += 1
             return
+        self._last_state = now
         if self.plant.is_server and self.plant.last_address != self.plant.peer:
             self.plant.reply_to(self.plant.last_address)
         newest = self.health.newest_us
@@ -345,9 +349,9 @@ class ControllerDaemon:
         command = wire.encode_actuator_controls(
             self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
         )
-        self.plant.send(command)
+        sent = self.plant.send(command)
         self._answered_us, self._last_frame = t_us, command
-        self._after_step(received, out, command, now)
+        self._after_step(received, out, sent, now)
 
     def _after_step(
         self, received: bytes | None, out: ControlOutput, sent: bytes, now: float
@@ -363,9 +367,9 @@ class ControllerDaemon:
         k = self.steps
         if k % self._telemetry_every == 0 and self.gcs is not None:
             for f in wire.encode_telemetry(self.mav, self.ltp, state):
-                self.gcs.send(f)
+                sent_frame = self.gcs.send(f)
                 if tlog is not None:
-                    tlog.write(f)
+                    tlog.write(sent_frame)
         flown = self.flown
         duration = self.cfg.duration
         if self.progress is not None and duration is not None and k % self._per_second == 0:
@@ -447,11 +451,14 @@ class ControllerDaemon:
         else:
             mode, status = wire.HIL_ENABLED | wire.ARMED, m2.MAV_STATE_ACTIVE
         frame = wire.encode_heartbeat(self.mav, m2.MAV_TYPE_QUADROTOR, mode, status)
-        self.plant.send(frame)
+        sent = self.plant.send(frame)
         if self.gcs is not None:
             self.gcs.send(frame)
         if self.tlog is not None:
-            self.tlog.write(frame)
+            self.tlog.write(sent)
+        for link in (self.plant, self.gcs):
+            for notice in link.signing_notices() if link is not None else ():
+                print(f"controller: {notice}", file=sys.stderr, flush=True)
 
     def _link_status(self, now: float) -> None:
         """Once a second: the link's health to the GCS, and `link_degraded` /
@@ -465,9 +472,9 @@ class ControllerDaemon:
             for frame in wire.encode_link_status(
                 self.mav, self.fc.estimate, h["loss"], self.health.lost, age
             ):
-                self.gcs.send(frame)
+                sent = self.gcs.send(frame)
                 if self.tlog is not None:
-                    self.tlog.write(frame)
+                    self.tlog.write(sent)
         degraded = h["loss"] >= DEGRADED_LOSS or age >= DEGRADED_AGE_MS
         recovered = h["loss"] < 0.5 * DEGRADED_LOSS and age < 0.5 * DEGRADED_AGE_MS
         if degraded == self._link_degraded or (not degraded and not recovered):
@@ -500,6 +507,7 @@ class ControllerDaemon:
             signal.signal(sig, self._request_stop)
         clock = time.perf_counter
         plant = self.plant
+        self._waiting_notice = clock() + WAITING_NOTICE_S
         mode = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speed_factor:g}"
         print(
             f"controller: plant {plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
@@ -525,7 +533,6 @@ class ControllerDaemon:
                 data = plant.recv()
                 now = clock()
                 if data is not None:
-                    self._last_datagram = now
                     self._handle(data, now)
                     now = clock()
                 if (
@@ -540,6 +547,15 @@ class ControllerDaemon:
                     self._tick(now)
                 self._heartbeat(now)
                 self._link_status(now)
+                if not self.fc.started and now >= self._waiting_notice:
+                    self._waiting_notice = float("inf")
+                    print(
+                        f"controller: no state from the plant on {plant.url} after "
+                        f"{WAITING_NOTICE_S:g} s: is it running, and do both sides have the "
+                        "same --signing-key (or none)?",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 if self.realtime:
                     self._timesync(now)
         finally:
@@ -554,10 +570,14 @@ class ControllerDaemon:
         return 0
 
     def _lingered(self, now: float) -> bool:
-        """After the last step: in lockstep, stay until the plant has been quiet for
-        `LINGER_S`, answering repeats of the last state (its answer may have been lost; the
-        plant would wait for it for ever); in real time, stop at once."""
-        return self.realtime or now - self._last_datagram > LINGER_S
+        """After the last step: in lockstep, stay until the plant has sent no state for
+        `LINGER_S` (at most `LINGER_MAX_S`), answering repeats of the last state (its answer
+        may have been lost; the plant would wait for it for ever); in real time, stop."""
+        if self.realtime:
+            return True
+        if self._finished_at is None:
+            self._finished_at = now
+        return now - self._last_state > LINGER_S or now - self._finished_at > LINGER_MAX_S
 
     def _request_stop(self, signum, frame) -> None:
         self.stop_requested = True
@@ -585,6 +605,8 @@ class ControllerDaemon:
             **self.decoder.counters(),
             "ignored": self.ignored,
         }
+        if self.plant.verifier is not None:
+            fields.update(self.plant.verifier.counters())
         if self.realtime:
             fields["beyond_horizon"] = self.beyond_horizon
             if self.horizons:
