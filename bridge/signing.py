@@ -23,10 +23,10 @@ Frames are bytes; `bridge.link.Link` calls these on every datagram it sends and 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
-import struct
 import time
 from pathlib import Path
 
@@ -41,8 +41,6 @@ NEW_STREAM_WINDOW = 60 * TICKS_PER_S  # a new stream may start this far behind
 _PERSIST_S = 10.0  # the last timestamp is written beside the key this often
 _V2, _V1 = mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1
 _V2_OVERHEAD = 12  # header 10 + CRC 2
-_CRC_EXTRA = {msgid: bytes((cls.crc_extra,)) for msgid, cls in mavlink2.mavlink_map.items()}
-_STAMP = struct.Struct("<BQ")  # link id, then the timestamp in the low 6 bytes
 
 
 class SigningKeyError(ValueError):
@@ -81,7 +79,7 @@ def load_key(path: str | Path) -> bytes:
 
 
 def wall_timestamp() -> int:
-    """Now, in signing ticks (10 µs since 2015-01-01 UTC)."""
+    """Now, in signing ticks (10 µs since 2015-01-01 UTC); `Signer` computes the same."""
     return int((time.time() - EPOCH_2015) * TICKS_PER_S)
 
 
@@ -132,23 +130,28 @@ class Signer:
         return b"".join(self._sign(f) for f in frames) + data[used:]
 
     def _sign(self, frame: bytes) -> bytes:
-        if frame[0] != _V2 or frame[2] & SIGNED:
+        flags = frame[2]
+        if frame[0] != _V2 or flags & SIGNED:
             return frame
-        extra = _CRC_EXTRA.get(frame[7] | frame[8] << 8 | frame[9] << 16)
-        if extra is None:
-            return frame
-        body = b"%c%c%c%s" % (frame[0], frame[1], frame[2] | SIGNED, frame[3:-2])
-        crc = mcrf4xx(body[1:] + extra)
-        stamp = self._next_timestamp()
-        signed = body + crc.to_bytes(2, "little") + _STAMP.pack(self.link_id, stamp)[:7]
+        # Setting the flag flips one bit of what the CRC covers, and the CRC is affine in
+        # its input: the new CRC is the old one XOR a constant of the frame's length.
+        crc = (frame[-2] | frame[-1] << 8) ^ _flag_crc(len(frame) - 2)
+        stamp = self.timestamp + 1  # never the same twice, never below the wall clock
+        wall = int((time.time() - EPOCH_2015) * TICKS_PER_S)
+        if wall > stamp:
+            stamp = wall
+        self.timestamp = stamp
         self.signed += 1
-        return signed + hashlib.sha256(self.key + signed).digest()[:6]
-
-    def _next_timestamp(self) -> int:
-        stamp = self.timestamp = max(self.timestamp + 1, wall_timestamp())
         if self.state is not None and not self.signed % 256 and time.monotonic() >= self._next_save:
             self.save()
-        return stamp
+        signed = b"%c%c%c%s%s" % (
+            frame[0],
+            frame[1],
+            flags | SIGNED,
+            frame[3:-2],
+            (crc | (self.link_id | stamp << 8) << 16).to_bytes(9, "little"),
+        )
+        return signed + hashlib.sha256(self.key + signed).digest()[:6]
 
     def save(self) -> None:
         """Keep the last timestamp (best effort: a read-only key directory is no error)."""
@@ -194,7 +197,13 @@ class Verifier:
         frame at the end waits for the next chunk; on a datagram it is refused."""
         if self._pending:
             data, self._pending = self._pending + data, b""
-        if not stream and self._is_one_signed_frame(data):
+        elif (  # one signed frame in a datagram: the hot path
+            not stream
+            and len(data) > 3
+            and data[0] == _V2
+            and data[2] & SIGNED
+            and len(data) == _V2_OVERHEAD + SIGNATURE_BYTES + data[1]
+        ):
             return data if self._verify(data) else b""
         kept = []
         while data:
@@ -209,15 +218,6 @@ class Verifier:
             self.unsigned += 1  # bytes that are not a frame: skip to the next magic byte
             data = _from_next_magic(data)
         return b"".join(kept)
-
-    @staticmethod
-    def _is_one_signed_frame(data: bytes) -> bool:
-        return (
-            len(data) > 3
-            and data[0] == _V2
-            and data[2] & SIGNED
-            and len(data) == _V2_OVERHEAD + data[1] + SIGNATURE_BYTES
-        )
 
     def _verify(self, frame: bytes) -> bool:
         if frame[0] != _V2 or not frame[2] & SIGNED:
@@ -242,6 +242,16 @@ class Verifier:
         if stamp > self.newest:
             self.newest = stamp
         return True
+
+
+@functools.cache
+def _flag_crc(length: int) -> int:
+    """What setting the signed flag does to the CRC of a frame whose CRC input (the frame
+    after the magic byte, before the CRC, and the CRC extra byte) is `length` bytes long:
+    crc(m ^ d) = crc(m) ^ crc(d) ^ crc(0) for the flag's bit d, as the CRC is affine."""
+    flag = bytearray(length)
+    flag[1] = SIGNED  # the incompat flags follow the length byte
+    return mcrf4xx(bytes(flag)) ^ mcrf4xx(bytes(length))
 
 
 def link_signing(key_path: str | Path) -> tuple[Signer, Verifier]:

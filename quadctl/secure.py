@@ -120,7 +120,7 @@ def init(
     directory: str | Path,
     hosts: list[str] | None = None,
     listen: str = DEFAULT_LISTEN,
-    connect: str = DEFAULT_CONNECT,
+    connect: list[str] | tuple[str, ...] = (DEFAULT_CONNECT,),
     force: bool = False,
 ) -> dict[str, Path]:
     """Write the secured setup into `directory`; the files written, by name."""
@@ -145,7 +145,8 @@ def init(
     files["users.txt"] = "".join(f"{r}:{p}\n" for r, p in passwords.items()).encode()
     files["router.json5"] = template("router").replace("@LISTEN@", listen).encode()
     for role in CLIENT_ROLES:
-        text = template(role).replace("@CONNECT@", connect).replace("@PASSWORD@", passwords[role])
+        endpoints = '", "'.join(connect)
+        text = template(role).replace("@CONNECT@", endpoints).replace("@PASSWORD@", passwords[role])
         files[f"{role}.json5"] = text.encode()
     written = {}
     for file_name, data in files.items():

@@ -763,10 +763,10 @@ def _add_impair(sub) -> None:
 
 
 def cmd_secure_init(args) -> int:
-    from quadctl.secure import SecureInitError, init, usage
+    from quadctl.secure import DEFAULT_CONNECT, SecureInitError, init, usage
 
     try:
-        init(args.dir, args.host or [], args.listen, args.connect, args.force)
+        init(args.dir, args.host or [], args.listen, args.connect or [DEFAULT_CONNECT], args.force)
     except SecureInitError as exc:
         raise UsageError(str(exc)) from None
     print(usage(args.dir))
@@ -803,9 +803,10 @@ def _add_secure(sub) -> None:
     )
     q.add_argument(
         "--connect",
-        default=DEFAULT_CONNECT,
+        action="append",
         metavar="ENDPOINT",
-        help=f"where the clients find the router (default {DEFAULT_CONNECT})",
+        help=f"where the clients find the router, repeatable: tried in order (default "
+        f"{DEFAULT_CONNECT})",
     )
     q.add_argument("--force", action="store_true", help="replace an existing setup in DIR")
     q.set_defaults(func=cmd_secure_init)

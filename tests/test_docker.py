@@ -52,15 +52,49 @@ def test_the_daemons_find_each_other_across_containers(compose):
     assert plant.realtime == controller.realtime
 
 
-def test_the_controller_reaches_the_router_through_its_zenoh_config(compose):
-    spec = compose["services"]["controller"]
-    args = build_parser().parse_args(spec["command"])
-    mounts = dict(v.split(":")[:2] for v in spec["volumes"])
-    host_file = DOCKER / next(h for h, c in mounts.items() if c == args.zenoh_config)
-    config = zenoh.Config.from_file(str(host_file))  # valid for zenoh itself
-    assert json.loads(config.get_json("connect/endpoints")) == ["tcp/zenoh-router:7447"]
-    router = build_parser().parse_args(compose["services"]["zenoh-router"]["command"])
-    assert any(e.endswith(":7447") for e in router.listen)
+def test_nothing_listens_beyond_loopback_unsigned(compose):
+    """A daemon reachable from other hosts signs and verifies: the plant's 0.0.0.0 and both
+    ends of its link carry the same key."""
+    services = compose["services"]
+    plant = build_parser().parse_args(services["plant"]["command"])
+    controller = build_parser().parse_args(services["controller"]["command"])
+    assert plant.signing_key and plant.signing_key == controller.signing_key
+    assert not plant.allow_unsigned
+
+
+@pytest.fixture(scope="module")
+def secrets(compose, tmp_path_factory):
+    """`quadctl secure init` run with the compose file's x-secure-init arguments, as the
+    compose file's comment tells the user to."""
+    directory = tmp_path_factory.mktemp("compose") / "secrets"
+    args = build_parser().parse_args(["secure", "init", str(directory), *compose["x-secure-init"]])
+    assert args.func(args) == 0
+    return directory
+
+
+def mounted(spec: dict, path: str, secrets: Path) -> Path:
+    """The host file behind a container path of a service (its ../secrets mount)."""
+    for volume in spec["volumes"]:
+        host, container = volume.split(":")[:2]
+        if path.startswith(container + "/") and host == "../secrets":
+            return secrets / path[len(container) + 1 :]
+    raise AssertionError(f"{path} is in no mount of {spec['volumes']}")
+
+
+def test_the_services_find_their_secrets_and_the_router(compose, secrets):
+    from bridge.signing import load_key
+    from bridge.zenoh_link import make_config
+
+    services = compose["services"]
+    plant = build_parser().parse_args(services["plant"]["command"])
+    load_key(mounted(services["plant"], plant.signing_key, secrets))
+    controller = build_parser().parse_args(services["controller"]["command"])
+    config = make_config(str(mounted(services["controller"], controller.zenoh_config, secrets)))
+    assert json.loads(config.get_json("connect/endpoints"))[0] == "tls/zenoh-router:7447"
+    router = build_parser().parse_args(services["zenoh-router"]["command"])
+    config = make_config(str(mounted(services["zenoh-router"], router.zenoh_config, secrets)))
+    assert json.loads(config.get_json("listen/endpoints")) == ["tls/0.0.0.0:7447"]
+    assert json.loads(config.get_json("access_control/enabled"))
 
 
 def test_dockerfile_installs_the_package():

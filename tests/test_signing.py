@@ -100,11 +100,12 @@ def test_refused_frames_are_counted():
 
 
 def signed_at(stamp: int, frame: bytes) -> bytes:
-    """`frame` signed as if the sender's clock said `stamp` (a capture from then)."""
-    signer = Signer(KEY)
-    signer.timestamp = stamp - 1
-    signer._next_timestamp = lambda: stamp  # the wall clock would pull it up
-    return signer.sign(frame)
+    """`frame` signed as if the sender's clock said `stamp` (a capture from then): the
+    signature written out here from the MAVLink 2 definition, SHA-256 of key and frame."""
+    signed = bytearray(Signer(KEY).sign(frame))
+    signed[-12:-6] = stamp.to_bytes(6, "little")
+    signed[-6:] = hashlib.sha256(KEY + bytes(signed[:-6])).digest()[:6]
+    return bytes(signed)
 
 
 def test_a_new_stream_more_than_a_minute_old_is_refused():
