@@ -340,6 +340,11 @@ def test_only_the_sender_moves_the_vehicle_through_the_secured_router(daemons, s
             capture_output=True, text=True, timeout=30,
         )  # fmt: skip
         assert sent.returncode == 0, sent.stderr
+        watched = subprocess.run(
+            [*CLI, "watch", "--count", "1", "--zenoh-config", str(secure_dir / "watcher.json5")],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+        assert watched.returncode == 0 and watched.stdout.startswith("t "), watched.stderr
         sender = Client(session=open_as(secure_dir, "sender"))
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline:
