@@ -90,14 +90,17 @@ class PlantSettings:
 
 def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
     """What an accelerometer reads, body FLU (m/s²): f = Rᵀ(η)(v̇ + g z₃) at the plant's
-    state. With v̇ of (1d) that is (u_th/m) z₃ + Rᵀ(η)(Δf_o − d_p v/m): only the thrust,
-    the drag and the disturbance, not the whole derivative."""
+    state. With v̇ of (1d) that is (u_th/m) z₃ + Rᵀ(η)(Δf_o + ground − d_p v/m): only the
+    thrust, the drag, the disturbance and what the ground supports, not the whole
+    derivative (standing on the ground, the accelerometer reads +g up)."""
     x = plant.x
     veh = plant.vehicle
     m = veh.mass
     dx, dy, dz = veh.translational_drag
-    do = plant.disturbance_outer
-    ax, ay, az = do[0] - dx * x[9] / m, do[1] - dy * x[10] / m, do[2] - dz * x[11] / m
+    do, ground = plant.disturbance_outer, plant.ground.support
+    ax = do[0] + ground[0] - dx * x[9] / m
+    ay = do[1] + ground[1] - dy * x[10] / m
+    az = do[2] + ground[2] - dz * x[11] / m
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
     return (  # Rᵀ a: the columns of R are the body axes in the world frame
         r00 * ax + r10 * ay + r20 * az,

@@ -11,8 +11,9 @@ State X = [φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz] (ENU world, FLU body, ZYX E
 (1d) is written with R(η); the paper's R_T there is a slip. Motors are clipped to
 [ω_min, ω_max]; the optional first-order lag ω̇ = (ω_cmd − ω)/T_m is solved exactly over
 each substep, so RK4 sees the motor speed at its stage times. Disturbances are held
-constant over one control period (zero-order hold). Plain float math throughout: at this
-size it is several times faster than numpy.
+constant over one control period (zero-order hold). After each substep the ground plane
+(`plant.ground`) takes the vehicle's weight when it stands on it. Plain float math
+throughout: at this size it is several times faster than numpy.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from plant.ground import Ground
 from quadctl.airframe import allocation_matrix
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
@@ -41,6 +43,7 @@ class Quadrotor:
         self._spin = tuple(float(s) for s in vehicle.rotor_spin)
         tau_m = vehicle.motors.time_constant
         self._lag_half = math.exp(-0.5 * self._h / tau_m) if tau_m > 0 else 0.0
+        self.ground = Ground(vehicle, vehicle.ground)
         self.reset()
 
     def reset(self, x: list[float] | None = None, omega: Sequence[float] | None = None) -> None:
@@ -50,6 +53,7 @@ class Quadrotor:
         self.omega = list(omega) if omega is not None else [0.0] * 4
         self.disturbance_inner: Vec3 = ZERO3
         self.disturbance_outer: Vec3 = ZERO3
+        self.ground.support = ZERO3
 
     def clip(self, omega_cmd) -> list[float]:
         lo, hi = self.vehicle.motors.omega_min, self.vehicle.motors.omega_max
@@ -130,6 +134,7 @@ class Quadrotor:
                 a + sixth * (b1 + 2.0 * (b2 + b3) + b4)
                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
             ]
+            self.ground.contact(x, w_end[0], h)
         self.omega = omega
         self.x = x
         self.t += self.dt

@@ -39,6 +39,7 @@ class MotorParams:
     omega_min: float = field(default=0.0, metadata=_check(_non_negative, "must be >= 0"))
     omega_max: float = field(default=1100.0, metadata=_check(_positive, "must be > 0"))
     time_constant: float = field(default=0.0, metadata=_check(_non_negative, "must be >= 0"))
+    idle_speed: float = field(default=190.0, metadata=_check(_non_negative, "must be >= 0"))
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,19 @@ class LimitParams:
 
     max_speed: float = field(default=5.0, metadata=_check(_positive, "must be > 0"))
     max_accel: float = field(default=4.0, metadata=_check(_positive, "must be > 0"))
+    takeoff_speed: float = field(default=1.0, metadata=_check(_positive, "must be > 0"))
+    land_speed: float = field(default=0.7, metadata=_check(_positive, "must be > 0"))
+
+
+@dataclass(frozen=True)
+class GroundParams:
+    """The ground plane z = height the plant stands on (SPEC §7): no penetration, no
+    bounce, Coulomb friction, and a vehicle pressed onto it settles level on its legs."""
+
+    enabled: bool = True
+    height: float = 0.0  # m, world z of the plane
+    friction: float = field(default=0.8, metadata=_check(_non_negative, "must be >= 0"))
+    level_time: float = field(default=0.05, metadata=_check(_positive, "must be > 0"))
 
 
 @dataclass(frozen=True)
@@ -74,6 +88,7 @@ class VehicleParams:
     )
     motors: MotorParams = MotorParams()
     limits: LimitParams = LimitParams()
+    ground: GroundParams = GroundParams()
 
     @property
     def hover_omega(self) -> float:
@@ -124,6 +139,10 @@ def _coerce(value: Any, annotation: str, key: str, where: str) -> Any:
 
     if annotation == "float":
         return number(value)
+    if annotation == "bool":
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
     if annotation.startswith("tuple[") or annotation == "Vec3":
         n = 3 if annotation == "Vec3" else annotation.count(",") + 1
         if not isinstance(value, list) or len(value) != n:
@@ -163,7 +182,7 @@ def _build(cls, table: dict, where: str, prefix: str = ""):
     return obj
 
 
-_TABLES = {"MotorParams": MotorParams, "LimitParams": LimitParams}
+_TABLES = {"MotorParams": MotorParams, "LimitParams": LimitParams, "GroundParams": GroundParams}
 
 
 def _read_toml(path: Path | str) -> tuple[dict, str]:

@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 from sitl_harness import Daemon, free_tcp_port
 
-from quadctl.params import load_gains, load_vehicle
+from quadctl.params import GroundParams, load_gains, load_vehicle
 
 
 @pytest.fixture(scope="session")
 def vehicle():
     return load_vehicle()
+
+
+@pytest.fixture(scope="session")
+def in_the_air(vehicle):
+    """The vehicle with no ground under it: the equations of motion alone, for tests of
+    free fall, spins and attitude dynamics that start at z = 0."""
+    return replace(vehicle, ground=GroundParams(enabled=False))
 
 
 @pytest.fixture(scope="session")

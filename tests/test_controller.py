@@ -50,10 +50,10 @@ def _unlimited(vehicle):
     return replace(vehicle, motors=MotorParams(0.0, 1e6, 0.0))
 
 
-def test_bsmc_closed_loop_follows_its_lyapunov_derivative(vehicle):
+def test_bsmc_closed_loop_follows_its_lyapunov_derivative(in_the_air):
     """With η^d constant, β_I = 0 and no motor limits, V = ½‖η^e‖² + ½‖φ^e‖² of section
     III.A obeys V̇ = −η^eᵀΓη^e − c‖φ^e‖² (the corrected (16)–(19)); the attitude converges."""
-    veh = _unlimited(replace(vehicle, rotor_inertia=0.0))
+    veh = _unlimited(replace(in_the_air, rotor_inertia=0.0))
     gains = replace(load_gains("paper"), beta_inner=0.0, control_rate=4000.0)
     dt = 1.0 / gains.control_rate
     ctrl = AttitudeController(veh, gains)

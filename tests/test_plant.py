@@ -118,8 +118,8 @@ def test_free_fall_with_motors_off_matches_linear_drag_solution(vehicle):
     assert np.allclose(plant.x[:6], 0.0) and np.allclose(plant.x[6:8], 0.0)
 
 
-def test_torque_free_spin_keeps_angular_momentum_and_energy(vehicle):
-    frictionless = replace(vehicle, rotational_drag=(0.0, 0.0, 0.0))
+def test_torque_free_spin_keeps_angular_momentum_and_energy(in_the_air):
+    frictionless = replace(in_the_air, rotational_drag=(0.0, 0.0, 0.0))
     plant = Quadrotor(frictionless, DT, substeps=4)
     xi0 = np.array([0.8, -0.5, 1.5])
     plant.reset([0.1, -0.2, 0.3, *xi0, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0])
@@ -145,8 +145,8 @@ def _motor_sequence(vehicle, n_segments, seed=3):
 
 
 @pytest.mark.parametrize("time_constant", [0.0, 0.03])
-def test_rk4_plant_agrees_with_solve_ivp(vehicle, time_constant):
-    veh = replace(vehicle, motors=MotorParams(0.0, 1100.0, time_constant))
+def test_rk4_plant_agrees_with_solve_ivp(in_the_air, time_constant):
+    veh = replace(in_the_air, motors=MotorParams(0.0, 1100.0, time_constant))
     segment_steps, n_segments = 50, 40  # 0.1 s segments, 4 s
     commands = _motor_sequence(veh, n_segments)
     plant = Quadrotor(veh, DT)

@@ -283,11 +283,16 @@ def test_controller_failsafe_without_states(daemons):
     assert summary["states"] == "21"
 
 
-def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons):
+def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons, tmp_path):
     """A fake controller commands hover for 0.5 s, then falls silent: after 0.2 s the plant
-    replaces the stale command by motors off and the vehicle falls (SPEC §4, PX4 Gazebo)."""
+    replaces the stale command by motors off and the vehicle falls (SPEC §4, PX4 Gazebo;
+    no ground under it here: it starts at z = 0)."""
     port = free_udp_port()
-    plant = start_plant(daemons, port, "--realtime", "--duration", "1.5")
+    no_ground = tmp_path / "no_ground.toml"
+    no_ground.write_text("[ground]\nenabled = false\n")
+    plant = start_plant(
+        daemons, port, "--realtime", "--duration", "1.5", "--vehicle-file", str(no_ground)
+    )
     mav = wire.new_mavlink(1, 1)
     ltp = LocalTangentPlane()
     omega_h = load_vehicle().hover_omega

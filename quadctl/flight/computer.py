@@ -1,17 +1,20 @@
 """The controller daemon's pure core: measured states in, motor commands out.
 
-`FlightComputer` owns the state estimate, the control law (SPEC §2), the reference source
-and the commands it has sent. `measure(state, f)` takes each new state in time order (with
-its accelerometer reading f); `command(t)` gives the motor command for plant time t: the
-newest estimate, predicted to t when t is later (`quadctl.flight.predictor`), the reference
-at t and the cascade. In lockstep t is the state's own time; in real time the daemon asks
-for the time its command will act (SPEC §7). Everything advances by the elapsed time
-between the states and commands it is given.
+`FlightComputer` owns the state estimate, the control law (SPEC §2), the reference source,
+the flight's state machine (`quadctl.flight.modes.Commander`: armed or not, taking off,
+landing, which mode) and the commands it has sent. `measure(state, f)` takes each new
+state in time order (with its accelerometer reading f); `command(t)` gives the motor
+command for plant time t: the newest estimate, predicted to t when t is later
+(`quadctl.flight.predictor`), the reference at t and the cascade. In lockstep t is the
+state's own time; in real time the daemon asks for the time its command will act (SPEC
+§7). Everything advances by the elapsed time between the states and commands it is given.
 
 The initial trajectory is anchored on the first state (helix: t0 = that state's time;
-hover: hold that state's position and yaw); zenoh commands go to its `ReferenceManager`,
-which switches them in without a jump. No I/O: the daemon wires transports to it, tests
-drive it directly.
+hover: hold that state's position and yaw). Requests — zenoh commands, and the ground
+station's through `request` — go to the commander first, and what it takes to the one
+`ReferenceManager`, which switches it in without a jump. The motors follow the commander:
+off when disarmed, idle armed on the ground, the law in flight. No I/O: the daemon wires
+transports to it, tests drive it directly.
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ from quadctl.flight.estimator import (
     StateEstimator,
     accelerometer_acceleration,
 )
+from quadctl.flight.modes import Commander, Motors, Verdict
 from quadctl.flight.predictor import CommandHistory, StatePredictor
-from quadctl.flight.references import Done, ReferenceManager
+from quadctl.flight.references import Done, Flying, ReferenceManager
 from quadctl.params import Gains, LimitParams, VehicleParams
 from quadctl.state import ZERO3, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
@@ -79,6 +83,7 @@ class FlightComputer:
         volume: FlightVolume = DEFAULT_VOLUME,
         lockstep: bool = True,
         estimator: EstimatorSettings | None = None,
+        on_ground: bool = False,
     ):
         if initial not in INITIAL_TRAJECTORIES:
             raise ValueError(f"unknown trajectory {initial!r}")
@@ -108,6 +113,13 @@ class FlightComputer:
         self.disturbance: Vec3 = ZERO3  # translational, m/s², beyond the model
         # the previous measurement and the world acceleration its accelerometer gave
         self._last: tuple[VehicleState, Vec3] | None = None
+        self.commander = Commander(vehicle.ground.height, armed=not on_ground)
+        self.cruise: float | None = None  # DO_CHANGE_SPEED; None: the speed limit
+        self.events: collections.deque[dict] = collections.deque(maxlen=1000)
+        self._flying = False  # the law ran at the last command
+        self._idle = (vehicle.motors.idle_speed,) * 4
+        self._plan_kind: str | None = None  # the commander's plan switched in, flying
+        self._awaited: str | None = None  # the commander's plan waiting to switch in
 
     @property
     def started(self) -> bool:
@@ -115,6 +127,7 @@ class FlightComputer:
 
     @property
     def mode(self) -> str:
+        """What the reference flies (helix, hover, takeoff, mission, ...)."""
         return "waiting" if self.references is None else self.references.mode
 
     def start(self, state: VehicleState) -> None:
@@ -123,6 +136,7 @@ class FlightComputer:
         self.references = ReferenceManager(
             first, self.vehicle.limits, self.volume, self.dt, self.lockstep
         )
+        self._sync_flying()
         self.history.clear()
         self._reset_at(state, first.sample(state.t))
 
@@ -151,12 +165,42 @@ class FlightComputer:
         self.estimate = None
         self.disturbance = ZERO3
 
-    def submit(self, kind: str, cmd, done: Done) -> None:
-        """A decoded zenoh command (any thread); refused until the flight has started."""
+    def submit(self, kind: str, cmd, done: Done, route: str = "zenoh") -> None:
+        """A decoded zenoh command (any thread), if the commander takes it (armed, no
+        failsafe): flown in POSCTL."""
         if self.references is None:
             done(False, "not flying yet: no state from the plant")
             return
-        self.references.submit(kind, cmd, done)
+        verdict = self.commander.command(kind)
+        if not verdict.ok:
+            done(False, verdict.reason)
+            return
+        self._plan_kind = self._awaited = None
+        self.references.submit(kind, cmd, done, route)
+
+    def request(self, verdict: Verdict, kind: str, route: str = "mavlink") -> Verdict:
+        """The commander's answer to a request (`verdict`); its plan, if any, is flown."""
+        if verdict.ok and verdict.plan is not None:
+            self._fly(verdict.plan, kind, route)
+        return verdict
+
+    def _fly(self, plan: object, kind: str, route: str) -> None:
+        if self.references is None:
+            return
+        self._awaited, self._plan_kind = kind, None
+        self._sync_flying()
+
+        def done(ok: bool, error: str | None) -> None:
+            if not ok and error and error != "superseded by a newer command":
+                self.notices.append(("plan", f"{kind} refused: {error}"))
+
+        self.references.submit(kind, plan, done, route)
+
+    def _sync_flying(self) -> None:
+        """What plans need to know now: the ground, the cruise speed, the takeoff height."""
+        self.references.flying = Flying(
+            self.vehicle.ground.height, self.cruise, self.commander.takeoff_height
+        )
 
     # --- the state ------------------------------------------------------------------------
 
@@ -249,11 +293,41 @@ class FlightComputer:
         state = self.estimate
         if t - state.t > 0.5e-6:
             state = self.predictor.predict(state, t, self.history, self.disturbance)
+        plan = self.commander.update(state)
+        if plan is not None:
+            self._fly(plan, type(plan).__name__.lower(), "commander")
         ref = self.references.sample(t)
+        if self.references.events:
+            self._take_events()
         self.reference, self.t, self.seen = ref, t, state
-        out = self.law.step(state, ref)
+        motors = self.commander.motors
+        if motors is Motors.FLY:
+            if not self._flying:  # leaving the ground: the law starts here
+                self.law.reset(state, ref)
+                self._flying = True
+            out = self.law.step(state, ref)
+        else:
+            self._flying = False
+            omega = self._idle if motors is Motors.IDLE else (0.0, 0.0, 0.0, 0.0)
+            out = ControlOutput(omega, 0.0, ZERO3, state.attitude, False)
         self.history.add(t, out.omega)
         return out
+
+    def _take_events(self) -> None:
+        """The reference manager's events: a plan of the commander switched in or done, a
+        mission item reached; all kept in `events` for the daemon to publish."""
+        events = self.references.events
+        while events:
+            event = events.popleft()
+            kind = event["event"]
+            if kind == "accepted" and event.get("kind") == self._awaited:
+                self._plan_kind, self._awaited = self._awaited, None
+            elif kind == "trajectory_finished" and self._plan_kind is not None:
+                self._plan_kind = None
+                self.commander.plan_finished()
+            elif kind == "mission_item_reached":
+                self.commander.mission_progress(event["index"])
+            self.events.append(event)
 
     def horizon(self) -> float:
         """How far the last command was predicted ahead of the newest state, s."""

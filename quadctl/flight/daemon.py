@@ -178,7 +178,7 @@ class ControllerDaemon:
 
     def _publish(self, state: VehicleState, out: ControlOutput, now: float) -> None:
         link = self.zenoh
-        events = self.fc.references.events if self.fc.references is not None else None
+        events = self.fc.events
         while events:
             event = events.popleft()
             link.publish_status(event.pop("event"), **event)

@@ -28,6 +28,8 @@ from bridge.schemas import (
     TrajectoryCommand,
     WaypointsCommand,
 )
+from quadctl.flight.mission import MissionTrajectory, mission_trajectory
+from quadctl.flight.modes import Goto, Hold, Land, MissionPlan, ReturnHome, Takeoff
 from quadctl.params import LimitParams
 from quadctl.state import Reference
 from quadctl.trajectory import (
@@ -69,13 +71,88 @@ def _check_path(
     return traj
 
 
+LAND_BELOW_M = 0.2  # a landing aims this far below the ground: the ground stops it
+
+
+@dataclass(frozen=True)
+class Flying:
+    """What plans need beyond the limits: the ground, the cruise speed, the takeoff height."""
+
+    ground_z: float = 0.0
+    cruise: float | None = None  # m/s for goto, RTL and missions (None: the speed limit)
+    takeoff_height: float = 2.5
+
+
+def plan_flight(
+    cmd, start: Reference, t_start: float, limits: LimitParams, volume: FlightVolume, f: Flying
+) -> Trajectory | None:
+    """The trajectory of a commander's plan (quadctl.flight.modes), or None if `cmd` is
+    not one."""
+    cruise = min(f.cruise or limits.max_speed, limits.max_speed)
+    p = start.position
+    if isinstance(cmd, Takeoff):
+        target = (p[0], p[1], f.ground_z + cmd.height)
+        volume.check(target, field="altitude")
+        traj = setpoint_trajectory(
+            start, t_start, target, start.yaw, max_speed=limits.takeoff_speed,
+            max_accel=limits.max_accel,
+        )  # fmt: skip
+        traj.name = "takeoff"
+        return traj
+    if isinstance(cmd, Land):  # no volume check: landing is always allowed
+        target = (p[0], p[1], f.ground_z - LAND_BELOW_M)
+        traj = setpoint_trajectory(
+            start, t_start, target, start.yaw, max_speed=limits.land_speed,
+            max_accel=limits.max_accel,
+        )  # fmt: skip
+        traj.name = "land"
+        return traj
+    if isinstance(cmd, Hold):  # brake to rest where the reference can stop
+        target = stopping_point(p, start.velocity, limits.max_accel)
+        traj = setpoint_trajectory(
+            start, t_start, target, start.yaw, max_speed=limits.max_speed,
+            max_accel=limits.max_accel,
+        )  # fmt: skip
+        traj.name = "hold"
+        return traj
+    if isinstance(cmd, Goto):
+        volume.check(cmd.position, field="position")
+        yaw = start.yaw if cmd.yaw is None else cmd.yaw
+        traj = setpoint_trajectory(
+            start, t_start, cmd.position, yaw, max_speed=cruise, max_accel=limits.max_accel
+        )
+        traj.name = "goto"
+        return _check_path(traj, t_start, volume, "position")
+    if isinstance(cmd, ReturnHome):
+        z = max(p[2], f.ground_z + cmd.height)
+        home = cmd.home
+        points = [((p[0], p[1], z), start.yaw), ((home[0], home[1], z), start.yaw)]
+        traj = waypoint_trajectory(start, t_start, points, cruise, limits.max_accel)
+        traj.name = "rtl"
+        return traj
+    if isinstance(cmd, MissionPlan):
+        return mission_trajectory(
+            cmd.items, cmd.start, start, t_start, cruise, limits.max_accel,
+            limits.takeoff_speed, f.ground_z, cmd.from_ground, f.takeoff_height,
+        )  # fmt: skip
+    return None
+
+
 def plan(
-    cmd, start: Reference, t_start: float, limits: LimitParams, volume: FlightVolume
+    cmd,
+    start: Reference,
+    t_start: float,
+    limits: LimitParams,
+    volume: FlightVolume,
+    flying: Flying | None = None,
 ) -> Trajectory:
     """The trajectory for one command, starting from the reference state `start` at t_start.
 
     Raises SchemaError (naming the field) when the command cannot be flown inside `volume`.
     """
+    traj = plan_flight(cmd, start, t_start, limits, volume, flying or Flying())
+    if traj is not None:
+        return traj
     if isinstance(cmd, SetpointCommand):
         if cmd.velocity is not None:
             volume.check(
@@ -125,6 +202,7 @@ class _Request:
     kind: str
     cmd: object
     done: Done
+    route: str = "zenoh"
     attempt: int = 0
     received: float = field(default_factory=time.perf_counter)
 
@@ -152,6 +230,7 @@ class ReferenceManager:
         lockstep: bool = True,
     ):
         self.limits, self.volume, self.dt, self.lockstep = limits, volume, dt, lockstep
+        self.flying = Flying()  # the ground, the cruise speed: set by the flight computer
         self.active = trajectory
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         # wall seconds from a command's arrival to the first control step that flies it
@@ -167,6 +246,7 @@ class ReferenceManager:
         self._rate = 1.0  # simulated seconds per wall second, measured
         self._clock: tuple[float, float] | None = None
         self._watched: Trajectory | None = None
+        self._items: list[tuple[int, float]] = []  # a mission's (item, time reached)
         self._next_waypoint = 0
         self._finished = False
         self._closed = False
@@ -181,10 +261,11 @@ class ReferenceManager:
     def mode(self) -> str:
         return self.active.name
 
-    def submit(self, kind: str, cmd, done: Done) -> None:
+    def submit(self, kind: str, cmd, done: Done, route: str = "zenoh") -> None:
         """Queue a decoded command; `done(ok, error)` is called once it is taken or refused.
-        A newer command replaces one that is still waiting (latest wins)."""
-        request = _Request(kind, cmd, done)
+        A newer command replaces one that is still waiting (latest wins). `route`: where
+        it came from (zenoh, mavlink, commander), told in the `accepted` event."""
+        request = _Request(kind, cmd, done, route)
         with self._cv:
             if self._closed:
                 self._answer(request, False, "controller stopping")
@@ -288,6 +369,7 @@ class ReferenceManager:
                 {
                     "event": "accepted",
                     "kind": request.kind,
+                    "route": request.route,
                     "mode": ready.trajectory.name,
                     "t": ready.t_switch,
                 }
@@ -308,7 +390,15 @@ class ReferenceManager:
     def _watch(self, active: Trajectory, t: float) -> None:
         if active is not self._watched:
             self._watched, self._next_waypoint, self._finished = active, 0, False
-        if isinstance(active, MinimumJerkWaypoints):
+            if isinstance(active, MissionTrajectory):  # in the order they are reached
+                self._items = sorted(active.item_times.items(), key=lambda it: (it[1], it[0]))
+        if isinstance(active, MissionTrajectory):
+            items = self._items
+            while self._next_waypoint < len(items) and t >= items[self._next_waypoint][1]:
+                index, at = items[self._next_waypoint]
+                self.events.append({"event": "mission_item_reached", "index": index, "t": at})
+                self._next_waypoint += 1
+        elif isinstance(active, MinimumJerkWaypoints):
             times = active.waypoint_times
             while self._next_waypoint < len(times) and t >= times[self._next_waypoint]:
                 self.events.append(
@@ -346,7 +436,8 @@ class ReferenceManager:
                 self._planning_dropped = False
                 base = self.active
             try:
-                traj = plan(request.cmd, base.sample(t_switch), t_switch, self.limits, self.volume)
+                start = base.sample(t_switch)
+                traj = plan(request.cmd, start, t_switch, self.limits, self.volume, self.flying)
                 error = None
             except (SchemaError, ValueError) as exc:
                 error = str(exc)
@@ -367,6 +458,6 @@ class ReferenceManager:
         """Simulated time to leave for planning: none in lockstep (the loop waits)."""
         if self.lockstep:
             return 0.0
-        points = len(getattr(request.cmd, "waypoints", ())) + 1
+        points = len(getattr(request.cmd, "waypoints", getattr(request.cmd, "items", ()))) + 1
         wall = (0.005 + 0.001 * points) * (2**request.attempt)  # planning: ≈ 0.5 ms a point
         return math.ceil(wall * self._rate / self.dt) * self.dt
