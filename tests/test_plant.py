@@ -282,3 +282,57 @@ def test_mirrored_rotor_commands_give_mirrored_flights(vehicle):
     mirror = np.array([-1, 1, -1, -1, 1, -1, 1, -1, 1, 1, -1, 1])  # φ θ ψ p q r x y z vx vy vz
     assert abs(a[7]) > 0.01 and abs(a[6]) > 1e-4  # it moved sideways and forwards
     np.testing.assert_allclose(b, mirror * a, rtol=1e-9, atol=1e-12)
+
+
+# --- the ground ---------------------------------------------------------------------------------
+
+
+def test_resting_on_the_ground_is_a_quiet_equilibrium(vehicle):
+    """Motors off or idle on the ground: every step returns the same state, and the
+    accelerometer reads +g up (the ground carries the weight)."""
+    from plant.daemon import specific_force
+
+    plant = Quadrotor(vehicle, DT)
+    for omega in ((0.0,) * 4, (vehicle.motors.idle_speed,) * 4):
+        plant.reset()
+        for _ in range(2500):  # 5 s
+            plant.step(omega)
+        assert plant.x == [0.0] * 12
+        assert specific_force(plant) == pytest.approx((0.0, 0.0, vehicle.gravity), abs=1e-6)
+
+
+def test_a_drop_lands_without_bouncing_or_sliding(vehicle):
+    """Motors off from 1 m, moving sideways at 1 m/s and tilted: it lands, never goes
+    below the ground nor up again, stops within μg of sliding and settles level."""
+    plant = Quadrotor(vehicle, DT)
+    plant.reset([0.1, -0.08, 0.3, 0.5, 0.0, 0.2, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0])
+    zs, vzs, speeds = [], [], []
+    for _ in range(1500):  # 3 s
+        plant.step((0.0,) * 4)
+        zs.append(plant.x[8])
+        vzs.append(plant.x[11])
+        speeds.append(math.hypot(plant.x[9], plant.x[10]))
+    touchdown = next(i for i, z in enumerate(zs) if z <= 0.0)
+    assert min(zs) == 0.0  # no penetration
+    assert max(vzs[touchdown:]) == 0.0  # no bounce
+    fall = math.sqrt(2.0 / vehicle.gravity)
+    assert touchdown * DT == pytest.approx(fall, abs=0.01)
+    slide = 1.0 / (vehicle.ground.friction * vehicle.gravity)  # μg decelerates 1 m/s
+    stopped = next(i for i, v in enumerate(speeds) if i > touchdown and v == 0.0)
+    assert (stopped - touchdown) * DT == pytest.approx(slide, abs=0.01)
+    assert abs(plant.x[0]) < 1e-6 and abs(plant.x[1]) < 1e-6  # level on its legs
+    assert max(abs(v) for v in plant.x[3:6]) < 1e-6
+    assert plant.x[6] == pytest.approx(
+        1.0 * fall + 0.5 / (vehicle.ground.friction * vehicle.gravity), abs=0.02
+    )
+
+
+def test_thrust_above_the_weight_lifts_off_and_the_ground_can_be_switched_off(vehicle):
+    from quadctl.params import GroundParams
+
+    plant = Quadrotor(vehicle, DT)
+    plant.step((1.05 * vehicle.hover_omega,) * 4)
+    assert plant.x[8] > 0.0 and plant.x[11] > 0.0  # off the ground at once
+    air = Quadrotor(replace(vehicle, ground=GroundParams(enabled=False)), DT)
+    air.step((0.0,) * 4)
+    assert air.x[8] < 0.0  # nothing under it

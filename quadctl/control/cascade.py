@@ -48,6 +48,16 @@ class CascadedController:
         self.omega = (0.0,) * 4
         self._t = None
 
+    def set_gains(self, gains: Gains, state: VehicleState, ref: Reference) -> None:
+        """New gains (the same control rate) from the next step on, bumplessly: the sliding
+        surface s_o keeps its value, the command filter its state."""
+        if gains.control_rate != self.gains.control_rate:
+            raise ValueError("the control rate cannot change in flight")
+        self.gains = gains
+        self.position.set_gains(gains, state, ref)
+        self.filter.set_bandwidth(gains.filter_bandwidth)
+        self.attitude.gains = gains
+
     def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
         dt = elapsed(state.t, self._t, self.dt)
         self._t = state.t

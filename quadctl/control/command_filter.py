@@ -17,10 +17,14 @@ class CommandFilter:
     """Three critically damped second-order filters: η^d → (η_f, η̇_f, η̈_f)."""
 
     def __init__(self, bandwidth: float):
+        self.set_bandwidth(bandwidth)
+        self.reset((0.0, 0.0, 0.0))
+
+    def set_bandwidth(self, bandwidth: float) -> None:
+        """ω_n from the next step on; the filter's state carries over (no jump)."""
         self._a = bandwidth
         self._dt = math.nan
         self._m = (1.0, 0.0, 0.0, 1.0)
-        self.reset((0.0, 0.0, 0.0))
 
     def _transition(self, dt: float) -> tuple[float, float, float, float]:
         """e^{A dt} for A = [[0, 1], [−a², −2a]], kept for the last dt (usually the period)."""

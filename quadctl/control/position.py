@@ -32,15 +32,31 @@ class PositionController:
     """ISMC: (state, reference) → desired roll, pitch, yaw and total thrust u_th."""
 
     def __init__(self, vehicle: VehicleParams, gains: Gains):
-        self.vehicle, self.gains = vehicle, gains
+        self.vehicle = vehicle
         self._drag = tuple(d / vehicle.mass for d in vehicle.translational_drag)
-        self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
         self._min_vertical = 0.1 * vehicle.gravity
-        self._band2 = gains.integral_band**2
-        self._max_accel = gains.max_thrust_fraction * vehicle.max_thrust / vehicle.mass
+        self._use(gains)
         self.integral = [0.0, 0.0, 0.0]
         self.surface = (0.0, 0.0, 0.0)
         self.limited = False
+
+    def _use(self, gains: Gains) -> None:
+        self.gains = gains
+        self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
+        self._band2 = gains.integral_band**2
+        v = self.vehicle
+        self._max_accel = gains.max_thrust_fraction * v.max_thrust / v.mass
+
+    def set_gains(self, gains: Gains, state: VehicleState, ref: Reference) -> None:
+        """New gains from the next step on, bumplessly: ∫p^e is moved so that s_o (29) keeps
+        its value at `state`, `ref` under the new α₁, α₂."""
+        old = self.gains
+        for i in range(3):
+            pe = ref.position[i] - state.position[i]
+            ve = ref.velocity[i] - state.velocity[i]
+            s = old.alpha1 * self.integral[i] + old.alpha2 * pe + ve
+            self.integral[i] = (s - gains.alpha2 * pe - ve) / gains.alpha1
+        self._use(gains)
 
     def reset(self, state: VehicleState, ref: Reference) -> None:
         """Start ∫p^e on the sliding surface s_o = 0 for the current errors."""

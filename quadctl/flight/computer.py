@@ -20,7 +20,7 @@ transports to it, tests drive it directly.
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from bridge.mavlink import COMMAND_TIMEOUT_S
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
@@ -114,7 +114,7 @@ class FlightComputer:
         # the previous measurement and the world acceleration its accelerometer gave
         self._last: tuple[VehicleState, Vec3] | None = None
         self.commander = Commander(vehicle.ground.height, armed=not on_ground)
-        self.cruise: float | None = None  # DO_CHANGE_SPEED; None: the speed limit
+        self._cruise: float | None = None  # DO_CHANGE_SPEED; None: the speed limit
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         self._flying = False  # the law ran at the last command
         self._idle = (vehicle.motors.idle_speed,) * 4
@@ -124,6 +124,33 @@ class FlightComputer:
     @property
     def started(self) -> bool:
         return self.references is not None
+
+    @property
+    def limits(self) -> LimitParams:
+        return self.vehicle.limits
+
+    def set_limits(self, limits: LimitParams) -> None:
+        """Speed and acceleration limits of the next plans."""
+        self.vehicle = replace(self.vehicle, limits=limits)
+        if self.references is not None:
+            self.references.limits = limits
+
+    @property
+    def cruise(self) -> float:
+        """The speed of gotos, RTL and missions (DO_CHANGE_SPEED; at most the limit)."""
+        return min(self._cruise or self.limits.max_speed, self.limits.max_speed)
+
+    @cruise.setter
+    def cruise(self, value: float | None) -> None:
+        self._cruise = value
+
+    def set_gains(self, gains: Gains) -> None:
+        """New gains from the next step on, bumplessly (`CascadedController.set_gains`)."""
+        if self.seen is not None and self.reference is not None:
+            self.law.set_gains(gains, self.seen, self.reference)
+        else:
+            self.law = CascadedController(self.vehicle, gains)
+        self.gains = gains
 
     @property
     def mode(self) -> str:
@@ -199,7 +226,7 @@ class FlightComputer:
     def _sync_flying(self) -> None:
         """What plans need to know now: the ground, the cruise speed, the takeoff height."""
         self.references.flying = Flying(
-            self.vehicle.ground.height, self.cruise, self.commander.takeoff_height
+            self.vehicle.ground.height, self._cruise, self.commander.takeoff_height
         )
 
     # --- the state ------------------------------------------------------------------------
