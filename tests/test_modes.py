@@ -38,6 +38,7 @@ def test_pxs_custom_mode_encoding():
     assert Mode.OFFBOARD.custom_mode == 6 << 16
     assert Mode.of(4, 4) is Mode.MISSION and Mode.of(6, 0) is Mode.OFFBOARD
     assert Mode.of(4, 9) is None
+    assert Mode.of(4, 0) is Mode.MISSION  # PX4: AUTO alone starts the mission
 
 
 def test_arm_take_off_hold_land_and_disarm_by_itself():
@@ -54,7 +55,11 @@ def test_arm_take_off_hold_land_and_disarm_by_itself():
     c.update(at(3.5, z=3.0))
     assert (c.state, c.mode, c.landed_state) == (FlightState.FLYING, Mode.HOLD, "in_air")
     assert c.disarm().reason.startswith("in the air")
-    assert c.land().plan == Land()
+    assert c.land().plan == Hold()  # brake to rest first ...
+    assert (c.state, c.mode) == (FlightState.LANDING, Mode.LAND)
+    assert c.update(at(4.0, z=3.0)) is None
+    c.plan_finished()
+    assert c.update(at(4.1, z=3.0)) == Land()  # ... then straight down
     assert (c.state, c.mode) == (FlightState.LANDING, Mode.LAND)
     c.update(at(5.0, z=0.01))
     c.update(at(5.2, z=0.01))
@@ -144,7 +149,7 @@ def test_set_mode_maps_pxs_modes_to_requests():
     c = Commander()
     c.update(at(0.0, z=2.0))
     assert c.set_mode(Mode.HOLD).plan == Hold() and c.mode is Mode.HOLD
-    assert c.set_mode(Mode.LAND).plan == Land()
+    assert c.set_mode(Mode.LAND).plan == Hold() and c.mode is Mode.LAND  # braking first
 
 
 @pytest.mark.parametrize("force", [False, True])

@@ -62,6 +62,10 @@ class Mode(enum.Enum):
 
     @classmethod
     def of(cls, main: int, sub: int) -> Mode | None:
+        """The mode of DO_SET_MODE's (main, sub); AUTO without a sub mode is the mission
+        (as PX4 takes it: MAVProxy's `mode 4`)."""
+        if (main, sub) == (4, 0):
+            return cls.MISSION
         for mode in cls:
             if mode.value == (main, sub) or (mode.value[0] == main and main in (3, 6)):
                 return mode
@@ -236,10 +240,13 @@ class Commander:
                 return refused("failsafe: no state from the plant")
             if not self.in_air:
                 return Verdict(True)  # on the ground already
+            # Brake to rest first, then straight down: a descent planned from a moving
+            # reference would carry its horizontal motion through the whole slow descent.
             self.state = FlightState.LANDING
             self.mode = Mode.LAND
             self._since = None
-            return Verdict(True, plan=Land())
+            self._plan_done, self._after_plan = False, Land()
+            return Verdict(True, plan=Hold())
 
     def return_home(self) -> Verdict:
         with self._lock:
@@ -381,6 +388,8 @@ class Commander:
                 if self._plan_done and self._after_plan is not None:
                     return self._after_plan_now()
             elif state is FlightState.LANDING:
+                if self._plan_done and isinstance(self._after_plan, Land):
+                    return self._after_plan_now()  # braked: now down
                 if height < ON_GROUND_M and still:
                     if self._since is None:
                         self._since = t
