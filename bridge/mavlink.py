@@ -371,16 +371,33 @@ def encode_timesync(mav: mavlink2.MAVLink, tc1: int, ts1: int) -> bytes:
     return _pack(mav, mavlink2.MAVLink_timesync_message(tc1, ts1))
 
 
+#: What SYS_STATUS says the vehicle has (present, enabled and healthy): the plant's truth
+#: stands in for gyro, accelerometer, magnetometer and GPS.
+SENSORS = (
+    mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+)
+
+
 def encode_link_status(
-    mav: mavlink2.MAVLink, s: VehicleState, loss: float, lost: int, age_p99_ms: float
+    mav: mavlink2.MAVLink,
+    s: VehicleState,
+    loss: float,
+    lost: int,
+    age_p99_ms: float,
+    armable: bool = True,
 ) -> tuple[bytes, bytes, bytes]:
-    """The plant link's health for a GCS: SYS_STATUS (drop_rate_comm in c%, errors_comm
-    the states lost; battery unknown) and NAMED_VALUE_FLOAT link_loss (fraction) and
-    link_age (p99 age of a state on arrival, ms)."""
+    """The plant link's health for a GCS: SYS_STATUS (the sensors, the pre-arm check
+    passed when `armable`, drop_rate_comm in c%, errors_comm the states lost; battery
+    unknown) and NAMED_VALUE_FLOAT link_loss (fraction) and link_age (p99 age of a state on
+    arrival, ms)."""
     ms = int(s.t * 1000.0) & 0xFFFFFFFF
     drop = max(0, min(10_000, round(loss * 10_000)))
+    health = SENSORS | (mavlink2.MAV_SYS_STATUS_PREARM_CHECK if armable else 0)
     status = mavlink2.MAVLink_sys_status_message(
-        0, 0, 0, 0, 0xFFFF, -1, -1, drop, min(lost, 0xFFFF), 0, 0, 0, 0
+        SENSORS, SENSORS, health, 0, 0xFFFF, -1, -1, drop, min(lost, 0xFFFF), 0, 0, 0, 0
     )
     return (
         _pack(mav, status),

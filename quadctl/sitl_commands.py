@@ -310,6 +310,7 @@ def cmd_controller(args) -> int:
     from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError, TlogWriter
     from quadctl.flight.daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
 
+    _check_on_ground(args)
     vehicle, gains = load_flight_params(args)
     if args.rate is not None:
         gains = dataclasses.replace(gains, control_rate=args.rate)
@@ -327,7 +328,9 @@ def cmd_controller(args) -> int:
         vehicle_name=_vehicle_name(args.vehicle),
         estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
+        on_ground=args.on_ground,
     )
+    params = _parameter_store(args.params)
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
     plant_signing = _signing(args.signing_key)
     gcs_signing = _signing(args.gcs_signing_key or args.signing_key)
@@ -365,7 +368,7 @@ def cmd_controller(args) -> int:
     progress = progress_printer("controller") if args.duration else None
     try:
         daemon = ControllerDaemon(
-            vehicle, gains, settings, plant, gcs, tlog, progress, zenoh_session=session
+            vehicle, gains, settings, plant, gcs, tlog, progress, session, params
         )
         try:
             status = daemon.run()
@@ -375,6 +378,36 @@ def cmd_controller(args) -> int:
         if session is not None:
             session.close()
     return status
+
+
+def _parameter_store(path: str | None):
+    """The store of `--params FILE` (loaded now: a bad file is one error line)."""
+    from bridge.gcs import ParamError, ParameterStore
+
+    try:
+        return ParameterStore(path)
+    except ParamError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _check_on_ground(args) -> None:
+    if args.on_ground and args.trajectory == "helix":
+        raise UsageError("--on-ground waits on the ground: it takes no --trajectory helix")
+
+
+def _add_ground_station(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--on-ground",
+        action="store_true",
+        help="start on the ground, disarmed, waiting for a ground station (arm, takeoff, "
+        "mission) or zenoh commands (refused until armed)",
+    )
+    p.add_argument(
+        "--params",
+        metavar="FILE",
+        help="MAVLink parameters ([params] NAME = value) loaded at the start; a GCS's "
+        "PARAM_SET is saved here (created if missing)",
+    )
 
 
 def _finish_controller(daemon, args, gains) -> None:
@@ -484,6 +517,7 @@ def _add_controller(sub) -> None:
         "--no-zenoh", action="store_true", help="MAVLink only: no zenoh session, no commands"
     )
     _add_signing(p, gcs=True)
+    _add_ground_station(p)
     p.set_defaults(func=cmd_controller)
 
 
@@ -505,6 +539,10 @@ def cmd_up(args) -> int:
         make_config(args.zenoh_config, listen=None if args.zenoh_config else args.zenoh_endpoint)
     except ZenohConfigError as exc:
         raise UsageError(str(exc)) from None
+    if args.trajectory is None:
+        args.trajectory = "hover" if args.on_ground else "helix"
+    _check_on_ground(args)
+    _parameter_store(args.params)  # a bad parameters file: one error line, nothing started
     if args.duration is None and args.trajectory == "helix":
         args.duration = 30.0
     if args.lockstep and args.realtime:
@@ -552,9 +590,9 @@ def _add_up(sub) -> None:
     p.add_argument(
         "--trajectory",
         choices=TRAJECTORY_CHOICES,
-        default="helix",
         help="what to fly: the paper's helix (default) or hover at the start, taking "
-        "commands from `quadctl send` until stopped",
+        "commands from `quadctl send` or a ground station until stopped (the default "
+        "with --on-ground)",
     )
     _add_rate(p, "500 Hz")
     _add_realtime(p)
@@ -593,6 +631,7 @@ def _add_up(sub) -> None:
         "plant and GCS links, and a zenoh router with TLS, passwords and ACL, which the "
         "controller joins (send with --zenoh-config DIR/sender.json5)",
     )
+    _add_ground_station(p)
     p.set_defaults(func=cmd_up)
 
 

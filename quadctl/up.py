@@ -159,6 +159,10 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         *duration,
         *_zenoh_options(args),
     ]
+    if args.on_ground:
+        controller.append("--on-ground")
+    if args.params:
+        controller += ["--params", args.params]
     if realtime(args):
         speed = ["--speed-factor", repr(args.speed_factor or 1.0)]
         plant += ["--realtime", *speed]

@@ -320,14 +320,17 @@ class FlightComputer:
         state = self.estimate
         if t - state.t > 0.5e-6:
             state = self.predictor.predict(state, t, self.history, self.disturbance)
-        plan = self.commander.update(state)
+        commander = self.commander
+        plan = commander.update(state)
         if plan is not None:
             self._fly(plan, type(plan).__name__.lower(), "commander")
+        while commander.notices:
+            self.notices.append(("flight", commander.notices.popleft()))
         ref = self.references.sample(t)
         if self.references.events:
             self._take_events()
         self.reference, self.t, self.seen = ref, t, state
-        motors = self.commander.motors
+        motors = commander.motors
         if motors is Motors.FLY:
             if not self._flying:  # leaving the ground: the law starts here
                 self.law.reset(state, ref)

@@ -1,9 +1,12 @@
 """`quadctl controller`: the control law of SPEC §2 behind MAVLink links (SPEC §4, §7).
 
 The controller starts the exchange with a HEARTBEAT to the plant and answers with
-HIL_ACTUATOR_CONTROLS; it sends GCS telemetry: HEARTBEAT at 1 Hz, ATTITUDE,
-LOCAL_POSITION_NED and GLOBAL_POSITION_INT at `TELEMETRY_HZ` of control steps, and the
-link's health (SYS_STATUS, NAMED_VALUE_FLOAT) at 1 Hz.
+HIL_ACTUATOR_CONTROLS. The GCS link is served by `bridge.gcs.GcsServer` (commands,
+missions, parameters, offboard setpoints in; ACKs and telemetry out, at the message
+intervals of simulated time it keeps), polled between the plant's messages; HEARTBEAT (the
+commander's mode and armed flag) and the link's health (SYS_STATUS, NAMED_VALUE_FLOAT) go
+out at 1 Hz of wall-clock time, flight events (a mission item reached) and notices
+(STATUSTEXT) as they happen.
 
 - Lockstep: every new state is answered at once with the command for its own time
   (time_usec echoed). A repeated state (the plant did not get the answer) is answered
@@ -23,7 +26,7 @@ link's health (SYS_STATUS, NAMED_VALUE_FLOAT) at 1 Hz.
 - No new state for `FAILSAFE_S`: failsafe. Commands stop, it is reported on stderr and
   counted; the heartbeat shows disarmed, MAV_STATE_CRITICAL. When states come back the
   estimate and the control law are re-initialised there and the flight resumes.
-- Bad input (garbage, bad CRC, non-finite values) is counted and ignored.
+- Bad input (garbage, bad CRC, non-finite values) is counted and ignored, on both links.
 - Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
   threads and flown through the FlightComputer's ReferenceManager; the state is published
   at `STATE_HZ` of wall-clock time, status events as they happen, and the liveliness token
@@ -44,6 +47,7 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
+from bridge.gcs import GcsServer, ParameterStore, telemetry
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
@@ -61,7 +65,9 @@ LINK_STATUS_S = 1.0
 DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
 DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
-TELEMETRY_HZ = 25.0
+GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
+GCS_READS = 32  # datagrams taken from it per read, at most
+DRAIN_READS = 256  # datagrams of the plant link read before the next command, at most
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
 RESTART_JUMP_US = 500_000  # two states this much older than the newest: the plant restarted
 RESTART_REPEATS = 3  # or one older stamp this many times in a row
@@ -87,6 +93,7 @@ class ControllerSettings:
     estimator: EstimatorSettings = DEFAULT_ESTIMATOR
     vehicle_name: str = schemas.DEFAULT_VEHICLE
     volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
+    on_ground: bool = False  # start disarmed on the ground, waiting for a GCS or zenoh
 
 
 class ControllerDaemon:
@@ -102,9 +109,11 @@ class ControllerDaemon:
         tlog: TlogWriter | None = None,
         progress: Callable[[float, float], None] | None = None,
         zenoh_session=None,
+        params: ParameterStore | None = None,
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
         self.realtime = not settings.lockstep
+        self.params = params or ParameterStore()
         self.fc = self._new_flight(vehicle, gains)
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
@@ -114,13 +123,22 @@ class ControllerDaemon:
         self.ltp = LocalTangentPlane(settings.home)
         self.mav = wire.new_mavlink(settings.system, COMPONENT)
         self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
+        self.station: GcsServer | None = None  # the GCS link's services
+        if gcs is not None:
+            gcs.timeout = 0.0  # polled: the plant link is the one waited on
+            self.gcs_mav = wire.new_mavlink(settings.system, COMPONENT)
+            self.gcs_decoder = wire.Decoder(
+                wire.new_mavlink(settings.system, COMPONENT), gcs.datagram
+            )
+            self.station = GcsServer(
+                self.gcs_mav, settings.system, self.ltp, settings.volume, self.params
+            )
         self.recorder = self._new_recorder()
         self.progress = progress
         self.clock = LinkClock(self.dt, settings.speed_factor)
         self.health = LinkHealth(self.dt)
         self._dt_us = wire.sim_time_usec(self.dt)
         self._rate_warned = False
-        self._telemetry_every = max(1, round(gains.control_rate / TELEMETRY_HZ))
         self._per_second = max(1, round(gains.control_rate))
         self.stop_requested = False  # a signal: stop now
         self.finished = False  # the flight has flown its duration
@@ -142,6 +160,7 @@ class ControllerDaemon:
         self._t_first: float | None = None  # the flight's first state time
         self._next_heartbeat = 0.0
         self._next_link_status = 0.0
+        self._next_gcs_poll = 0.0
         self._link_degraded = False
         self._next_timesync = 0.0
         self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
@@ -160,9 +179,11 @@ class ControllerDaemon:
 
     def _new_flight(self, vehicle: VehicleParams, gains: Gains) -> FlightComputer:
         cfg = self.cfg
-        return FlightComputer(
-            vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator
+        fc = FlightComputer(
+            vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator, cfg.on_ground
         )
+        self.params.apply(fc)
+        return fc
 
     @property
     def flown(self) -> float:
@@ -178,10 +199,6 @@ class ControllerDaemon:
 
     def _publish(self, state: VehicleState, out: ControlOutput, now: float) -> None:
         link = self.zenoh
-        events = self.fc.events
-        while events:
-            event = events.popleft()
-            link.publish_status(event.pop("event"), **event)
         if now < self._next_state_pub:
             return
         self._next_state_pub = now + 1.0 / STATE_HZ
@@ -345,9 +362,10 @@ class ControllerDaemon:
     def _send(self, t: float, t_us: int, received: bytes | None, now: float) -> None:
         """The command acting from plant time t, stamped t_us; then the record, the
         telemetry and the zenoh state, while the plant integrates."""
-        out = self.fc.command(t)
+        fc = self.fc
+        out = fc.command(t)
         command = wire.encode_actuator_controls(
-            self.mav, t_us, out.omega, self.omega_max, True, self.cfg.lockstep
+            self.mav, t_us, out.omega, self.omega_max, fc.commander.armed, self.cfg.lockstep
         )
         sent = self.plant.send(command)
         self._answered_us, self._last_frame = t_us, command
@@ -365,11 +383,14 @@ class ControllerDaemon:
         self.recorder.append(state, self.fc.reference, out)  # type: ignore[arg-type]
         self.steps += 1
         k = self.steps
-        if k % self._telemetry_every == 0 and self.gcs is not None:
-            for f in wire.encode_telemetry(self.mav, self.ltp, state):
-                sent_frame = self.gcs.send(f)
-                if tlog is not None:
-                    tlog.write(sent_frame)
+        fc = self.fc
+        station = self.station
+        if station is not None and state.t >= station.next_due:
+            self._to_gcs(station.tick(fc, state.t, state))
+        if fc.events:
+            self._take_events()
+        if fc.notices:
+            self._say_notices()
         flown = self.flown
         duration = self.cfg.duration
         if self.progress is not None and duration is not None and k % self._per_second == 0:
@@ -379,13 +400,58 @@ class ControllerDaemon:
         if self.zenoh is not None:
             self._publish(state, out, now)
 
+    def _take_events(self) -> None:
+        """The flight's events (a command switched in, a trajectory finished, a mission
+        item reached) to zenoh as status events and to the GCS."""
+        events, station, link = self.fc.events, self.station, self.zenoh
+        while events:
+            event = events.popleft()
+            if station is not None:
+                self._to_gcs(station.on_event(self.fc, event))
+            if link is not None:
+                link.publish_status(event.pop("event"), **event)
+
     def _say_notices(self) -> None:
         notices = self.fc.notices
         while notices:
             what, text = notices.popleft()
             print(f"controller: {what}: {text}", file=sys.stderr, flush=True)
+            if self.station is not None:
+                self._to_gcs(self.station.statustext(f"{what}: {text}"))
             if self.zenoh is not None:
                 self.zenoh.publish_status(what, reason=text)
+
+    # --- the ground station -----------------------------------------------------------
+
+    def _serve_gcs(self, now: float) -> None:
+        """What the GCS sent since the last loop (at most `GCS_READS` datagrams), each
+        message answered at once; then an upload's re-requests that are due."""
+        gcs, station = self.gcs, self.station
+        tlog = self.tlog
+        for _ in range(GCS_READS):
+            data = gcs.recv()
+            if data is None:
+                break
+            if gcs.is_server and gcs.last_address != gcs.peer:
+                gcs.reply_to(gcs.last_address)
+            if tlog is not None:
+                tlog.write(data)
+            t = self.fc.t if self.fc.t is not None else 0.0
+            for _kind, msg, _frame in self.gcs_decoder.feed(data):
+                if isinstance(msg, tuple):  # a control-loop message: not the GCS's to send
+                    station.ignored += 1
+                    continue
+                self._to_gcs(station.handle(self.fc, msg, t, now))
+        self._to_gcs(station.missions.poll(now))
+        if self.fc.notices:
+            self._say_notices()
+
+    def _to_gcs(self, frames: list[bytes]) -> None:
+        gcs, tlog = self.gcs, self.tlog
+        for frame in frames:
+            sent = gcs.send(frame)
+            if tlog is not None:
+                tlog.write(sent)
 
     def _restart(self, state: VehicleState) -> None:
         self.restarts += 1
@@ -410,6 +476,7 @@ class ControllerDaemon:
 
     def _enter_failsafe(self, now: float) -> None:
         self.failsafe = True
+        self.fc.commander.set_failsafe(True)
         self.failsafes += 1
         self._next_tick = None
         print(
@@ -429,6 +496,7 @@ class ControllerDaemon:
 
     def _leave_failsafe(self, state: VehicleState, now: float) -> None:
         self.failsafe = False
+        self.fc.commander.set_failsafe(False)
         self.fc.resume(state)
         print(
             f"controller: states are back at t = {state.t:.3f} s after "
@@ -440,22 +508,28 @@ class ControllerDaemon:
     # --- periodic messages ----------------------------------------------------------------
 
     def _heartbeat(self, now: float, force: bool = False) -> None:
+        """HEARTBEAT to the plant (armed, HIL) and to the GCS (the commander's mode in
+        PX4's encoding, armed, MAV_STATE: standby on the ground, active in the air,
+        critical in failsafe)."""
         if not force and now < self._next_heartbeat:
             return
         self._next_heartbeat = now + HEARTBEAT_S
         m2 = wire.mavlink2
-        if not self.fc.started:
-            mode, status = wire.HIL_ENABLED, m2.MAV_STATE_STANDBY
-        elif self.failsafe:
-            mode, status = wire.HIL_ENABLED, m2.MAV_STATE_CRITICAL
+        commander = self.fc.commander
+        armed = commander.armed and not self.failsafe
+        if self.failsafe:
+            status = m2.MAV_STATE_CRITICAL
+        elif self.fc.started and commander.in_air:
+            status = m2.MAV_STATE_ACTIVE
         else:
-            mode, status = wire.HIL_ENABLED | wire.ARMED, m2.MAV_STATE_ACTIVE
-        frame = wire.encode_heartbeat(self.mav, m2.MAV_TYPE_QUADROTOR, mode, status)
-        sent = self.plant.send(frame)
-        if self.gcs is not None:
-            self.gcs.send(frame)
+            status = m2.MAV_STATE_STANDBY
+        mode = wire.HIL_ENABLED | (wire.ARMED if armed else 0)
+        sent = self.plant.send(wire.encode_heartbeat(self.mav, m2.MAV_TYPE_QUADROTOR, mode, status))
         if self.tlog is not None:
             self.tlog.write(sent)
+        if self.station is not None:
+            custom = commander.mode.custom_mode
+            self._to_gcs([telemetry.heartbeat(self.gcs_mav, custom, armed, status)])
         for link in (self.plant, self.gcs):
             for notice in link.signing_notices() if link is not None else ():
                 print(f"controller: {notice}", file=sys.stderr, flush=True)
@@ -468,13 +542,13 @@ class ControllerDaemon:
         self._next_link_status = now + LINK_STATUS_S
         h = self.health.snapshot()
         age = h.get("age_p99_ms", 0.0)
-        if self.gcs is not None:
-            for frame in wire.encode_link_status(
-                self.mav, self.fc.estimate, h["loss"], self.health.lost, age
-            ):
-                sent = self.gcs.send(frame)
-                if self.tlog is not None:
-                    self.tlog.write(sent)
+        if self.station is not None:
+            armable = not self.failsafe
+            self._to_gcs(
+                wire.encode_link_status(
+                    self.gcs_mav, self.fc.estimate, h["loss"], self.health.lost, age, armable
+                )
+            )
         degraded = h["loss"] >= DEGRADED_LOSS or age >= DEGRADED_AGE_MS
         recovered = h["loss"] < 0.5 * DEGRADED_LOSS and age < 0.5 * DEGRADED_AGE_MS
         if degraded == self._link_degraded or (not degraded and not recovered):
@@ -534,6 +608,7 @@ class ControllerDaemon:
                 now = clock()
                 if data is not None:
                     self._handle(data, now)
+                    self._drain(now)
                     now = clock()
                 if (
                     self.fc.started
@@ -545,6 +620,9 @@ class ControllerDaemon:
                 tick = self._next_tick
                 if tick is not None and now >= tick and not self.finished:
                     self._tick(now)
+                if self.station is not None and now >= self._next_gcs_poll:
+                    self._next_gcs_poll = now + GCS_POLL_S
+                    self._serve_gcs(now)
                 self._heartbeat(now)
                 self._link_status(now)
                 if not self.fc.started and now >= self._waiting_notice:
@@ -568,6 +646,20 @@ class ControllerDaemon:
             if self.tlog is not None:
                 self.tlog.close()
         return 0
+
+    def _drain(self, now: float) -> None:
+        """Everything else the plant link holds (at most `DRAIN_READS` datagrams), before
+        the next command: after a stall (the machine busy, the process descheduled) the
+        backlog is read at once, so the command is computed from the newest state, not
+        one per queued state from ever older ones (which would predict ever further ahead,
+        each command costlier than the period, and never catch up)."""
+        plant = self.plant
+        plant.timeout = 0.0
+        for _ in range(DRAIN_READS):
+            data = plant.recv()
+            if data is None:
+                return
+            self._handle(data, now)
 
     def _lingered(self, now: float) -> bool:
         """After the last step: in lockstep, stay until the plant has sent no state for
