@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import signal
 import socket
-import threading
 import time
 from types import SimpleNamespace
 
@@ -53,14 +52,22 @@ def fly_through(
     plant_args=(),
     gcs="none",
     zenoh: str | None = None,
+    during=None,
+    before_plant=None,
 ):
     """Plant, proxy and controller on loopback: the record merged with the plant's truth
-    (`rec`), the three summaries (`plant`, `proxy`, `summary`) and the controller."""
+    (`rec`), the three summaries (`plant`, `proxy`, `summary`) and the controller.
+    `during(controller)` is called once the controller flies; with `before_plant()` the
+    proxy and the controller start first, then that is called, then the plant."""
     mode = ("--realtime",) if realtime else ()
     plant_port = free_udp_port()
-    plant = start_plant(
-        daemons, plant_port, *mode, "--duration", SECONDS, "--out", str(tmp_path), *plant_args
-    )
+
+    def plant_up():
+        return start_plant(
+            daemons, plant_port, *mode, "--duration", SECONDS, "--out", str(tmp_path), *plant_args
+        )
+
+    plant = None if before_plant is not None else plant_up()
     proxy, port = start_impair(daemons, plant_port, "--seed", "1", *impairment)
     controller = start_controller(
         daemons,
@@ -75,6 +82,11 @@ def fly_through(
         str(tmp_path),
         gcs=gcs,
     )
+    if before_plant is not None:
+        before_plant()
+        plant = plant_up()
+    if during is not None:
+        during(controller)
     assert plant.finish(timeout=120)[0] == 0, plant.lines
     status, _ = controller.finish(timeout=30)
     assert status == 0, controller.lines
@@ -154,13 +166,15 @@ def test_reordering_by_random_delay(daemons, tmp_path):
 def test_twenty_percent_loss_with_duplicates_and_delay(daemons, tmp_path):
     impairment = ["--loss", "20%", "--duplicate", "5%", "--jitter-ms", "10"]
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    watcher = threading.Thread(target=lambda: clients.append(connect(endpoint)), daemon=True)
     clients: list[Client] = []
-    watcher.start()
+
+    def subscribe():  # before the flight: the link_degraded event comes in its first second
+        clients.append(connect(endpoint))
+        time.sleep(0.5)  # the subscriptions declared on the controller's side
+
     try:
-        f = fly_through(daemons, tmp_path, impairment, zenoh=endpoint)
+        f = fly_through(daemons, tmp_path, impairment, zenoh=endpoint, before_plant=subscribe)
     finally:
-        watcher.join(10.0)
         for c in clients:
             c.close()
     xs, cs = f.proxy, f.summary
@@ -217,6 +231,29 @@ def test_an_outage_longer_than_the_failsafe(daemons, tmp_path):
           f"{after * 1e3:.2f} mm")  # fmt: skip
     assert err[(t >= resumed) & (t <= resumed + 1)].max() < 0.02
     assert after < max(2.0 * before, 0.003)  # back on the path within 1 s
+
+
+def test_a_controller_stalled_for_150_ms_catches_up(daemons, tmp_path):
+    """The controller's process stopped for 150 ms (a busy machine), 4 s in, while the
+    plant streams on through 5 % loss: the backlog is read at once, and the flight is back
+    on the path within 2 s. Before, every queued state got a command predicted ever
+    further ahead, each costlier than the period: never caught up (0.1-0.2 m for good)."""
+
+    def stall(controller):
+        controller.wait_line("controller: plant ", timeout=20)
+        time.sleep(4.0)
+        controller.proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.15)
+        controller.proc.send_signal(signal.SIGCONT)
+
+    f = fly_through(daemons, tmp_path, ["--loss", "5%"], during=stall)
+    rec = f.rec
+    late = rec["t"] >= float(SECONDS) - 2.0
+    err = rec["position_d"][late] - rec["position"][late]
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    print(f"\nstalled 150 ms: RMS over the last 2 s {np.round(rms * 1e3, 3).tolist()} mm")
+    assert rms.max() < 0.0015
+    assert float(f.summary["uplink_ms"]) < 5.0  # the clock not fooled by the backlog
 
 
 def test_a_plant_without_an_accelerometer(daemons, tmp_path):
