@@ -25,9 +25,9 @@ import time
 import numpy as np
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink.dialects.v20 import common as m2  # noqa: E402
+from pymavlink.dialects.v20 import common as m2
 
-from bridge.frames import LocalTangentPlane  # noqa: E402
+from bridge.frames import LocalTangentPlane
 
 CLI = [sys.executable, "-m", "quadctl"]
 LTP = LocalTangentPlane()
@@ -195,7 +195,9 @@ def main() -> None:
     try:
         took = mavsdk_upload(sdk_port, args.items)
         if took is not None:
-            print(f"mission upload, {args.items} items (MAVSDK upload_mission): {took * 1e3:.0f} ms")
+            print(
+                f"mission upload, {args.items} items (MAVSDK upload_mission): {took * 1e3:.0f} ms"
+            )
     finally:
         for p in (controller, plant):
             p.send_signal(signal.SIGINT)
