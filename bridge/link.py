@@ -104,6 +104,10 @@ class Link:
         """A UDP server: it replies to whoever `reply_to` names."""
         return self._sock is not None and self._server
 
+    def fileno(self) -> int:
+        """The descriptor to wait on (select) for this link's next datagram or chunk."""
+        return self._sock.fileno() if self._sock is not None else self.conn.fd
+
     def reply_to(self, address: tuple) -> None:
         """Send to `address` from now on (a UDP server's current peer)."""
         self.peer = address

@@ -35,10 +35,12 @@ within one receive timeout and print a final one-line summary on stderr.
 from __future__ import annotations
 
 import math
+import select
 import signal
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from bridge import mavlink as wire
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
@@ -47,7 +49,7 @@ from plant.disturbances import for_scenario
 from plant.dynamics import Quadrotor
 from quadctl.params import VehicleParams
 from quadctl.record import TruthRecorder
-from quadctl.state import rotation
+from quadctl.state import Vec3, rotation
 
 PLANT_PORT = 4560
 COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
@@ -116,25 +118,39 @@ def _percentile(values: list[float], q: float) -> float | None:
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-class PlantDaemon:
-    """The plant's event loop. `run()` returns the process exit status."""
+class SimulatedVehicle:
+    """One vehicle of the world: its model, disturbances and truth, and its MAVLink link to
+    its controller (commands in, states out). The world (`PlantDaemon`) steps it."""
 
-    def __init__(self, vehicle: VehicleParams, settings: PlantSettings, link: Link):
-        self.vehicle, self.cfg, self.link = vehicle, settings, link
-        self.dt = 1.0 / settings.rate
-        self.plant = Quadrotor(vehicle, self.dt, settings.substeps)
-        self.disturbance = for_scenario(settings.scenario, self.dt, settings.seed)
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        settings: PlantSettings,
+        link: Link,
+        index: int = 0,
+        start: Vec3 = (0.0, 0.0, 0.0),
+        fleet: bool = False,
+    ):
+        self.cfg, self.link, self.index = settings, link, index
+        self.name = f"uav{settings.system + index}"
+        self.label = f"plant: {self.name}: " if fleet else "plant: "
+        dt = 1.0 / settings.rate
+        self.plant = Quadrotor(vehicle, dt, settings.substeps)
+        if start != (0.0, 0.0, 0.0):
+            x = [0.0] * len(self.plant.x)
+            x[6], x[7], x[8] = start
+            self.plant.reset(x)
+        self.disturbance = for_scenario(settings.scenario, dt, settings.seed + index)
         self.ltp = LocalTangentPlane(settings.home)
-        self.mav = wire.new_mavlink(settings.system, COMPONENT)
-        self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), link.datagram)
+        system = settings.system + index
+        self.mav = wire.new_mavlink(system, COMPONENT)
+        self.decoder = wire.Decoder(wire.new_mavlink(system, COMPONENT), link.datagram)
         self._encode = (
             wire.encode_hil_state_quaternion
             if settings.state_message == "quaternion"
             else wire.encode_hil_state
         )
         self.omega_max = vehicle.motors.omega_max
-        self.stop_requested = False
-        self.steps = 0
         self.commands = 0
         self.unmatched = 0  # lockstep: commands that answer no state being waited on
         self.resent = 0
@@ -144,22 +160,20 @@ class PlantDaemon:
         self.motors_off = 0  # real time: steps run with motors off (no or stale command)
         self.ignored = 0  # valid messages the plant has no use for
         self.latency: list[float] = []  # lockstep: state sent -> its command received, s
-        self.lateness: list[float] = []  # real time: tick start - deadline, s
-        self.missed = 0
-        self.reanchored = 0
-        self._peer_known = False
+        self.peer_known = False
         self._omega = (0.0, 0.0, 0.0, 0.0)
-        self._command_t = -math.inf  # simulated time the latest command arrived
+        self.command_t = -math.inf  # simulated time the latest command arrived
         self._command_us = -1  # real time: the stamp of the command in force
         self._rtts: list[float] = []  # lockstep: recent round trips without a resend
         self._resend_after = RESEND_INITIAL_S
         self._awaited = -1  # time_usec of the state waiting for its command
-        self._answered = False
+        self.answered = False
         self._frame: bytes | None = None
-        self._sent_at = 0.0
-        self._next_heartbeat = 0.0
+        self.sent_at = 0.0
+        self.resend_at = 0.0  # lockstep: when the state waiting for its command goes again
+        self._resend_wait = 0.0
+        self._was_resent = False
         self._flag_warned = False
-        self._started = time.perf_counter()
         self.truth: TruthRecorder | None = None
         if settings.out is not None:
             open_ended = settings.duration is None
@@ -167,9 +181,12 @@ class PlantDaemon:
                 round(TRUTH_OPEN_ENDED_S * settings.rate) if open_ended else None
             )
 
+    def say(self, text: str) -> None:
+        print(self.label + text, file=sys.stderr, flush=True)
+
     # --- messages -------------------------------------------------------------------------
 
-    def _handle(self, data: bytes) -> None:
+    def handle(self, data: bytes) -> None:
         for kind, m, _ in self.decoder.feed(data):
             if kind is wire.HIL_ACTUATOR_CONTROLS:
                 self._on_command(m)
@@ -177,10 +194,10 @@ class PlantDaemon:
                 self._on_timesync(m)
             elif kind is wire.HEARTBEAT:
                 if m.type != wire.mavlink2.MAV_TYPE_GCS and (
-                    not self._peer_known or self.link.last_address != self.link.peer
+                    not self.peer_known or self.link.last_address != self.link.peer
                 ):
                     self._set_peer()  # a (re)started controller: it gets the current state
-                    if self._frame is not None and not self._answered:
+                    if self._frame is not None and not self.answered:
                         self.link.send(self._frame)
             else:
                 self.ignored += 1
@@ -193,7 +210,7 @@ class PlantDaemon:
             return
         now = self.plant.t
         if self.cfg.realtime and self._frame is not None:
-            now += (time.perf_counter() - self._sent_at) * self.cfg.speed_factor
+            now += (time.perf_counter() - self.sent_at) * self.cfg.speed_factor
         self.timesyncs += 1
         self.link.send(wire.encode_timesync(self.mav, max(1, round(now * 1e9)), m.ts1))
 
@@ -201,8 +218,8 @@ class PlantDaemon:
         address = self.link.last_address
         if address is not None and address != self.link.peer:
             self.link.reply_to(address)
-            print(f"plant: controller at {address[0]}:{address[1]}", file=sys.stderr, flush=True)
-        self._peer_known = True
+            self.say(f"controller at {address[0]}:{address[1]}")
+        self.peer_known = True
 
     def _on_command(self, v: tuple) -> None:
         """HIL_ACTUATOR_CONTROLS wire values: time_usec, flags, controls[16], mode."""
@@ -213,11 +230,9 @@ class PlantDaemon:
         if lockstep_flag == self.cfg.realtime and not self._flag_warned:
             self._flag_warned = True
             mode = "real time" if self.cfg.realtime else "lockstep"
-            print(
-                f"plant: warning: the controller's lockstep flag is "
-                f"{'set' if lockstep_flag else 'clear'} but the plant runs in {mode}",
-                file=sys.stderr,
-                flush=True,
+            self.say(
+                f"warning: the controller's lockstep flag is "
+                f"{'set' if lockstep_flag else 'clear'} but the plant runs in {mode}"
             )
         if self.cfg.realtime:
             if v[0] <= self._command_us:
@@ -228,24 +243,30 @@ class PlantDaemon:
             # stamped for, or an earlier or a later one
             now_us = wire.sim_time_usec(self.plant.t)
             self.arrivals[0 if v[0] > now_us else 1 if v[0] == now_us else 2] += 1
-        elif v[0] == self._awaited and not self._answered:
-            self._answered = True
-            self.latency.append(time.perf_counter() - self._sent_at)
+        elif v[0] == self._awaited and not self.answered:
+            self.answered = True
+            self.latency.append(time.perf_counter() - self.sent_at)
+            if not self._was_resent:
+                # A resent state has no round trip to learn from (a datagram was lost).
+                # Leaving it out truncates the samples at the timeout, 4 × p90: far in the
+                # tail, so the p90 barely moves (counting it as the timeout instead ratchets
+                # the timeout up by 4× whenever a tenth of the exchanges lose a datagram).
+                self._rtts.append(self.latency[-1])
         else:
             self.unmatched += 1
             return
         self._omega = wire.actuator_command(v, self.omega_max)[0]
-        self._command_t = self.plant.t
+        self.command_t = self.plant.t
 
-    def _poll(self) -> bool:
-        """Receive and handle one datagram; False on timeout."""
+    def poll(self) -> bool:
+        """Receive and handle one datagram within the link's timeout; False if none."""
         data = self.link.recv()
         if data is None:
             return False
-        self._handle(data)
+        self.handle(data)
         return True
 
-    def _send_state(self) -> None:
+    def send_state(self) -> None:
         plant = self.plant
         state = plant.state()
         if self.truth is not None:
@@ -253,53 +274,40 @@ class PlantDaemon:
         force = specific_force(plant) if self.cfg.accelerometer else (0.0, 0.0, 0.0)
         self._frame = self._encode(self.mav, self.ltp, state, force)
         self._awaited = wire.sim_time_usec(state.t)
-        self._answered = False
-        self._sent_at = time.perf_counter()
+        self.answered = False
+        self._was_resent = False
+        self.sent_at = time.perf_counter()
+        self._resend_wait = self._resend_timeout()
+        self.resend_at = self.sent_at + self._resend_wait
         self.link.send(self._frame)
 
-    def _heartbeat(self, now: float) -> None:
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + HEARTBEAT_S
-            self.link.send(
-                wire.encode_heartbeat(
-                    self.mav,
-                    wire.mavlink2.MAV_TYPE_GENERIC,
-                    wire.HIL_ENABLED,
-                    wire.mavlink2.MAV_STATE_ACTIVE,
-                )
+    def resend(self, now: float) -> None:
+        """Lockstep: the state again (its command is overdue); the next wait doubles."""
+        self._resend_wait = min(RESEND_S, 2.0 * self._resend_wait)
+        self.resend_at = now + self._resend_wait
+        self.resent += 1
+        self._was_resent = True
+        self.link.send(self._frame)
+
+    def heartbeat(self) -> None:
+        self.link.send(
+            wire.encode_heartbeat(
+                self.mav,
+                wire.mavlink2.MAV_TYPE_GENERIC,
+                wire.HIL_ENABLED,
+                wire.mavlink2.MAV_STATE_ACTIVE,
             )
-            self._say_signing_notices()
-
-    def _say_signing_notices(self) -> None:
+        )
         for notice in self.link.signing_notices():
-            print(f"plant: {notice}", file=sys.stderr, flush=True)
+            self.say(notice)
 
-    def _wait_for_controller(self) -> bool:
-        """Block until a controller has contacted the plant; False if stopped first."""
-        notice = time.perf_counter() + NOTICE_S
-        while not self._peer_known:
-            if self.stop_requested:
-                return False
-            self._poll()
-            if time.perf_counter() >= notice:
-                notice += NOTICE_S
-                print(
-                    f"plant: waiting for a controller on {self.link.url}",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                self._say_signing_notices()
-        return True
-
-    # --- loops -------------------------------------------------------------------------------
-
-    def _step(self) -> None:
+    def step(self, stale: bool = False) -> None:
+        """One control period under the command in force (real time, `stale`: motors off
+        when it arrived more than `STALE_S` ago)."""
+        if stale and self.command_t > -math.inf and self.plant.t - self.command_t > STALE_S:
+            self._omega = (0.0, 0.0, 0.0, 0.0)
+            self.motors_off += 1
         self.plant.step(self._omega, *self.disturbance.sample())
-        self.steps += 1
-
-    def _done(self) -> bool:
-        limit = self._step_limit
-        return self.stop_requested or (limit is not None and self.steps >= limit)
 
     def _resend_timeout(self) -> float:
         """RESEND_RTT_FACTOR × p90 of the recent round trips, within the floor and cap."""
@@ -310,130 +318,14 @@ class PlantDaemon:
             rtts.clear()
         return self._resend_after
 
-    def _run_lockstep(self) -> None:
-        link = self.link
-        while not self._done():
-            self._send_state()
-            wait = self._resend_timeout()
-            resend = self._sent_at + wait
-            notice = self._sent_at + NOTICE_S
-            resent = False
-            while not self._answered:
-                if self.stop_requested:
-                    return
-                link.timeout = max(0.0, min(RECV_TIMEOUT_S, resend - time.perf_counter()))
-                if self._poll():
-                    continue
-                now = time.perf_counter()
-                self._heartbeat(now)
-                if now >= resend:
-                    wait = min(RESEND_S, 2.0 * wait)
-                    resend = now + wait
-                    self.resent += 1
-                    resent = True
-                    link.send(self._frame)
-                if now >= notice:
-                    notice = now + NOTICE_S
-                    print(
-                        f"plant: waiting for the controller to answer the state at "
-                        f"t = {self.plant.t:.3f} s",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-            # A resent state has no round trip to learn from (a datagram was lost). Leaving
-            # it out truncates the samples at the timeout, 4 × p90: far in the tail, so the
-            # p90 barely moves (counting it as the timeout instead ratchets the timeout up
-            # by 4× whenever a tenth of the exchanges lose a datagram).
-            if not resent:
-                self._rtts.append(self.latency[-1])
-            self._step()
-            self._heartbeat(time.perf_counter())
-        link.timeout = RECV_TIMEOUT_S
+    def save_truth(self, out: str, fleet: bool) -> None:
+        if self.truth is not None and len(self.truth):
+            path = self.truth.save(Path(out) / self.name if fleet else out)
+            self.say(f"true states written to {path}")
 
-    def _run_realtime(self) -> None:
-        period = self.dt / self.cfg.speed_factor
-        clock = time.perf_counter
-        deadline = clock()
-        link = self.link
-        half = 0.5 * period
-        spin = self.cfg.spin
-        first = True
-        while not self._done():
-            # sleep on the socket (handling commands) until `spin` before the deadline,
-            while True:
-                remaining = deadline - clock() - spin
-                if remaining <= 0.0:
-                    break
-                link.timeout = min(remaining, SLEEP_CHUNK_S)
-                if self._poll():
-                    continue
-                if self.stop_requested:
-                    return
-            # then busy-wait, still handling commands
-            link.timeout = 0.0
-            while clock() < deadline:
-                self._poll()
-            if self.stop_requested:
-                return
-            late = clock() - deadline
-            if late > REANCHOR_PERIODS * period:
-                self.reanchored += 1
-                deadline = clock()
-                late = 0.0
-            self.lateness.append(late)
-            if late > half:
-                self.missed += 1
-            # The clock starts with the controller's first command: until then the plant
-            # holds its initial state and keeps offering it.
-            if not first and self._command_t > -math.inf:
-                if self.plant.t - self._command_t > STALE_S:
-                    self._omega = (0.0, 0.0, 0.0, 0.0)
-                    self.motors_off += 1
-                self._step()
-            first = False
-            self._send_state()
-            self._heartbeat(clock())
-            deadline += period
-        link.timeout = RECV_TIMEOUT_S
-
-    def run(self) -> int:
-        cfg = self.cfg
-        self._step_limit = None if cfg.duration is None else round(cfg.duration * cfg.rate)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._request_stop)
-        mode = f"real time x{cfg.speed_factor:g}" if cfg.realtime else "lockstep"
-        message = wire.STATE_MESSAGES[cfg.state_message]
-        print(
-            f"plant: listening on {self.link.url}, {mode}, {cfg.rate:g} Hz, "
-            f"scenario {cfg.scenario}, sending {message}",
-            file=sys.stderr,
-            flush=True,
-        )
-        try:
-            if self._wait_for_controller():
-                self._started = time.perf_counter()
-                if cfg.realtime:
-                    self._run_realtime()
-                else:
-                    self._run_lockstep()
-        finally:
-            self.link.close()
-            print(self.summary(), file=sys.stderr, flush=True)
-            if self.truth is not None and len(self.truth):
-                path = self.truth.save(cfg.out)
-                print(f"plant: true states written to {path}", file=sys.stderr, flush=True)
-        return 0
-
-    def _request_stop(self, signum, frame) -> None:
-        self.stop_requested = True
-
-    def summary(self) -> str:
-        """The final line: `plant: summary key=value ...` (tests and benchmarks parse it)."""
-        wall = time.perf_counter() - self._started
+    def fields(self) -> dict:
+        """This vehicle's summary fields."""
         fields = {
-            "steps": self.steps,
-            "sim_s": f"{self.plant.t:.3f}",
-            "wall_s": f"{wall:.3f}",
             "commands": self.commands,
             "unmatched": self.unmatched,
             "resent": self.resent,
@@ -453,6 +345,223 @@ class PlantDaemon:
             fields.update(commands_early=early, commands_on_time=on_time, commands_late=late)
             fields["old_commands"] = self.old_commands
             fields["motors_off"] = self.motors_off
+        return fields
+
+
+def fleet_url(url: str, index: int) -> str:
+    """The endpoint of vehicle `index` of a fleet whose first vehicle listens on `url`:
+    the port + index (udpin:HOST:PORT, udp:..., tcpin:...)."""
+    if index == 0:
+        return url
+    head, sep, port = url.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"{url}: a fleet needs a HOST:PORT endpoint to number from")
+    return f"{head}:{int(port) + index}"
+
+
+def grid_starts(count: int, spacing: float) -> list[Vec3]:
+    """Start positions on the ground: a square-ish grid `spacing` m apart, row by row."""
+    columns = math.ceil(math.sqrt(count))
+    return [(spacing * (i % columns), spacing * (i // columns), 0.0) for i in range(count)]
+
+
+class PlantDaemon:
+    """The world's event loop: every vehicle on one clock. `run()` returns the exit status.
+
+    Lockstep: every vehicle sends its state, the world steps when each has been answered.
+    Real time: one deadline for all; each vehicle steps with its newest command; the clock
+    starts once every vehicle's controller has sent its first command."""
+
+    def __init__(self, vehicles: list[SimulatedVehicle], settings: PlantSettings):
+        self.vehicles, self.cfg = vehicles, settings
+        self.fleet = len(vehicles) > 1
+        self.dt = 1.0 / settings.rate
+        self.stop_requested = False
+        self.steps = 0
+        self.lateness: list[float] = []  # real time: tick start - deadline, s
+        self.missed = 0
+        self.reanchored = 0
+        self._next_heartbeat = 0.0
+        self._started = time.perf_counter()
+        links = [v.link for v in vehicles]
+        self._by_fd = {link.fileno(): v for link, v in zip(links, vehicles, strict=True)}
+
+    @property
+    def t(self) -> float:
+        return self.vehicles[0].plant.t
+
+    # --- receiving ------------------------------------------------------------------------
+
+    def _poll(self, timeout: float) -> bool:
+        """Handle what arrives within `timeout` (one vehicle: one datagram, through its
+        link's own spin-then-block; a fleet: everything ready on any link); False if
+        nothing came."""
+        if not self.fleet:
+            v = self.vehicles[0]
+            v.link.timeout = timeout
+            return v.poll()
+        ready = select.select(list(self._by_fd), (), (), timeout)[0]
+        for fd in ready:
+            v = self._by_fd[fd]
+            v.link.timeout = 0.0
+            while v.poll():
+                pass
+        return bool(ready)
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + HEARTBEAT_S
+            for v in self.vehicles:
+                v.heartbeat()
+
+    def _wait_for_controllers(self) -> bool:
+        """Block until every vehicle's controller has made contact; False if stopped."""
+        notice = time.perf_counter() + NOTICE_S
+        while not all(v.peer_known for v in self.vehicles):
+            if self.stop_requested:
+                return False
+            self._poll(RECV_TIMEOUT_S)
+            if time.perf_counter() >= notice:
+                notice += NOTICE_S
+                for v in self.vehicles:
+                    if not v.peer_known:
+                        v.say(f"waiting for a controller on {v.link.url}")
+                        for text in v.link.signing_notices():
+                            v.say(text)
+        return True
+
+    # --- loops -------------------------------------------------------------------------------
+
+    def _done(self) -> bool:
+        limit = self._step_limit
+        return self.stop_requested or (limit is not None and self.steps >= limit)
+
+    def _run_lockstep(self) -> None:
+        vehicles = self.vehicles
+        while not self._done():
+            for v in vehicles:
+                v.send_state()
+            notice = time.perf_counter() + NOTICE_S
+            waiting = list(vehicles)
+            while waiting:
+                if self.stop_requested:
+                    return
+                resend = min(v.resend_at for v in waiting)
+                timeout = max(0.0, min(RECV_TIMEOUT_S, resend - time.perf_counter()))
+                if self._poll(timeout):
+                    waiting = [v for v in waiting if not v.answered]
+                    continue
+                now = time.perf_counter()
+                self._heartbeat(now)
+                for v in waiting:
+                    if now >= v.resend_at:
+                        v.resend(now)
+                if now >= notice:
+                    notice = now + NOTICE_S
+                    for v in waiting:
+                        v.say(
+                            f"waiting for the controller to answer the state at t = {self.t:.3f} s"
+                        )
+            for v in vehicles:
+                v.step()
+            self.steps += 1
+            self._heartbeat(time.perf_counter())
+
+    def _run_realtime(self) -> None:
+        period = self.dt / self.cfg.speed_factor
+        clock = time.perf_counter
+        deadline = clock()
+        half = 0.5 * period
+        spin = self.cfg.spin
+        vehicles = self.vehicles
+        first = True
+        while not self._done():
+            # sleep on the sockets (handling commands) until `spin` before the deadline,
+            while True:
+                remaining = deadline - clock() - spin
+                if remaining <= 0.0:
+                    break
+                if self._poll(min(remaining, SLEEP_CHUNK_S)):
+                    continue
+                if self.stop_requested:
+                    return
+            # then busy-wait, still handling commands
+            while clock() < deadline:
+                self._poll(0.0)
+            if self.stop_requested:
+                return
+            late = clock() - deadline
+            if late > REANCHOR_PERIODS * period:
+                self.reanchored += 1
+                deadline = clock()
+                late = 0.0
+            self.lateness.append(late)
+            if late > half:
+                self.missed += 1
+            # The clock starts with the controllers' first commands: until then the world
+            # holds its initial states and keeps offering them.
+            if not first and all(v.command_t > -math.inf for v in vehicles):
+                for v in vehicles:
+                    v.step(stale=True)
+                self.steps += 1
+            first = False
+            for v in vehicles:
+                v.send_state()
+            self._heartbeat(clock())
+            deadline += period
+
+    def run(self) -> int:
+        cfg = self.cfg
+        self._step_limit = None if cfg.duration is None else round(cfg.duration * cfg.rate)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._request_stop)
+        mode = f"real time x{cfg.speed_factor:g}" if cfg.realtime else "lockstep"
+        message = wire.STATE_MESSAGES[cfg.state_message]
+        where = self.vehicles[0].link.url
+        if self.fleet:
+            n = len(self.vehicles)
+            where = f"{where} and the next {n - 1} ports ({n} vehicles)"
+        print(
+            f"plant: listening on {where}, {mode}, {cfg.rate:g} Hz, "
+            f"scenario {cfg.scenario}, sending {message}",
+            file=sys.stderr,
+            flush=True,
+        )
+        try:
+            if self._wait_for_controllers():
+                self._started = time.perf_counter()
+                if cfg.realtime:
+                    self._run_realtime()
+                else:
+                    self._run_lockstep()
+        finally:
+            for v in self.vehicles:
+                v.link.close()
+            if self.fleet:
+                for v in self.vehicles:
+                    fields = " ".join(f"{k}={x}" for k, x in v.fields().items())
+                    print(f"plant: {v.name} summary {fields}", file=sys.stderr, flush=True)
+            print(self.summary(), file=sys.stderr, flush=True)
+            if cfg.out is not None:
+                for v in self.vehicles:
+                    v.save_truth(cfg.out, self.fleet)
+        return 0
+
+    def _request_stop(self, signum, frame) -> None:
+        self.stop_requested = True
+
+    def summary(self) -> str:
+        """The final line: `plant: summary key=value ...` (tests and benchmarks parse it):
+        the world's clock, and with one vehicle its link's counters too."""
+        wall = time.perf_counter() - self._started
+        fields: dict = {"steps": self.steps, "sim_s": f"{self.t:.3f}", "wall_s": f"{wall:.3f}"}
+        if self.fleet:
+            fields["vehicles"] = len(self.vehicles)
+            fields["commands"] = sum(v.commands for v in self.vehicles)
+            fields["resent"] = sum(v.resent for v in self.vehicles)
+        else:
+            fields.update(self.vehicles[0].fields())
+        if self.cfg.realtime:
             fields["missed"] = self.missed
             fields["reanchored"] = self.reanchored
             jitter = [abs(b - a) for a, b in zip(self.lateness, self.lateness[1:], strict=False)]

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import signal
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 from quadctl.cli import (
@@ -24,6 +26,7 @@ from quadctl.cli import (
     non_negative_float,
     non_negative_int,
     positive_float,
+    positive_int,
     progress_printer,
 )
 from quadctl.flight.estimator import ESTIMATOR_SOURCES
@@ -99,9 +102,8 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
     """The controller's zenoh side (SPEC §5); `up` passes the same options through."""
     p.add_argument(
         "--vehicle",
-        default="uav1",
         metavar="NAME",
-        help="vehicle name of the zenoh keys quadctl/NAME/... (default uav1)",
+        help="vehicle name of the zenoh keys quadctl/NAME/... (default uav<1 + instance>: uav1)",
     )
     p.add_argument(
         "--zenoh-config",
@@ -114,12 +116,23 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         help="without --zenoh-config: listen here (default tcp/127.0.0.1:7447 + instance)",
     )
     p.add_argument(
+        "--zenoh-connect",
+        metavar="ENDPOINT",
+        help="without --zenoh-config: connect to a router there instead of listening (a "
+        "fleet's controllers meet their senders at one router)",
+    )
+    p.add_argument(
         "--flight-volume",
         type=flight_volume,
         metavar="XMAX,YMAX,ZMIN,ZMAX",
         help="commands outside |x| <= XMAX, |y| <= YMAX, ZMIN <= z <= ZMAX are refused "
         "(default 100,100,0,100)",
     )
+
+
+def vehicle_name(args) -> str:
+    """--vehicle, or uav<1 + instance> (the system id's number)."""
+    return args.vehicle or f"uav{1 + getattr(args, 'instance', 0)}"
 
 
 def _vehicle_name(text: str) -> str:
@@ -209,7 +222,14 @@ def _check_exposure(listen: str, signed: bool, allow_unsigned: bool) -> None:
 
 def cmd_plant(args) -> int:
     from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError
-    from plant.daemon import RECV_TIMEOUT_S, PlantDaemon, PlantSettings, default_listen
+    from plant.daemon import (
+        RECV_TIMEOUT_S,
+        PlantDaemon,
+        PlantSettings,
+        SimulatedVehicle,
+        default_listen,
+        fleet_url,
+    )
     from quadctl.params import load_vehicle
 
     vehicle = load_vehicle(args.vehicle_file)
@@ -230,13 +250,55 @@ def cmd_plant(args) -> int:
         accelerometer=not args.no_accelerometer,
     )
     _check_exposure(settings.listen, args.signing_key is not None, args.allow_unsigned)
-    signing = _signing(args.signing_key)
+    count = args.vehicles
+    starts = _starts(args, count)
+    fleet = count > 1
+    links = []
     try:
-        spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
-        link = Link(settings.listen, RECV_TIMEOUT_S, settings.system, spin=spin, signing=signing)
-    except LinkError as exc:
+        for i in range(count):
+            url = fleet_url(settings.listen, i)
+            spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
+            signing = _signing(args.signing_key)
+            links.append(Link(url, RECV_TIMEOUT_S, settings.system + i, spin=spin, signing=signing))
+    except (LinkError, ValueError) as exc:
+        for link in links:
+            link.close()
         raise UsageError(str(exc)) from None
-    return PlantDaemon(vehicle, settings, link).run()
+    vehicles = [
+        SimulatedVehicle(vehicle, settings, link, i, starts[i], fleet)
+        for i, link in enumerate(links)
+    ]
+    return PlantDaemon(vehicles, settings).run()
+
+
+def _starts(args, count: int) -> list[tuple[float, float, float]]:
+    """Each vehicle's start position: `--starts FILE` (TOML `positions = [[x, y, z], ...]`,
+    one per vehicle) or the grid of `--spacing`; one vehicle alone starts at the origin."""
+    from plant.daemon import grid_starts
+
+    if args.starts is None:
+        return grid_starts(count, args.spacing)
+    try:
+        table = tomllib.loads(Path(args.starts).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise UsageError(f"{args.starts}: not a starts file: {exc}") from None
+    positions = table.get("positions")
+    if not isinstance(positions, list) or len(positions) != count:
+        raise UsageError(
+            f"{args.starts}: positions: expected a list of {count} [x, y, z] "
+            f"(one per vehicle, --vehicles {count})"
+        )
+    out = []
+    for k, p in enumerate(positions):
+        if not (
+            isinstance(p, list)
+            and len(p) == 3
+            and all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+            and all(math.isfinite(c) for c in p)
+        ):
+            raise UsageError(f"{args.starts}: positions[{k}]: expected [x, y, z] in metres")
+        out.append((float(p[0]), float(p[1]), float(p[2])))
+    return out
 
 
 def _add_plant(sub) -> None:
@@ -257,6 +319,27 @@ def _add_plant(sub) -> None:
         default=0,
         metavar="N",
         help="vehicle N: port 4560 + N, system id 1 + N (default 0)",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="simulate N vehicles on one clock, vehicle i on the --listen port + i with system "
+        "id 1 + instance + i and seed + i (default 1)",
+    )
+    p.add_argument(
+        "--spacing",
+        type=positive_float,
+        default=3.0,
+        metavar="M",
+        help="a fleet starts on a grid this many metres apart, row by row (default 3)",
+    )
+    p.add_argument(
+        "--starts",
+        metavar="FILE",
+        help="start positions instead of the grid: TOML `positions = [[x, y, z], ...]`, one "
+        "per vehicle (m, world ENU)",
     )
     _add_rate(p, "500 Hz")
     _add_realtime(p)
@@ -325,7 +408,7 @@ def cmd_controller(args) -> int:
         speed_factor=_speed_factor(args),
         home=_home(args),
         system=1 + args.instance,
-        vehicle_name=_vehicle_name(args.vehicle),
+        vehicle_name=_vehicle_name(vehicle_name(args)),
         estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
         on_ground=args.on_ground,
@@ -351,11 +434,13 @@ def cmd_controller(args) -> int:
     session = None
     try:
         if not args.no_zenoh:
-            endpoint = None if args.zenoh_config else zenoh_endpoint(args)
-            session = open_session(make_config(args.zenoh_config, listen=endpoint))
-            where = args.zenoh_config or endpoint
+            connect = getattr(args, "zenoh_connect", None)
+            endpoint = None if args.zenoh_config or connect else zenoh_endpoint(args)
+            config = make_config(args.zenoh_config, listen=endpoint, connect=connect)
+            session = open_session(config)
+            where = args.zenoh_config or endpoint or f"a router at {connect}"
             print(
-                f"controller: zenoh on {where}, keys quadctl/{args.vehicle}/*",
+                f"controller: zenoh on {where}, keys quadctl/{vehicle_name(args)}/*",
                 file=sys.stderr,
                 flush=True,
             )
@@ -529,7 +614,7 @@ def cmd_up(args) -> int:
     from quadctl.up import fly_up
 
     _speed_factor(args)
-    _vehicle_name(args.vehicle)
+    _vehicle_name(vehicle_name(args))
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
     _check_secure(args)
     from quadctl.up import signing_key
@@ -584,6 +669,15 @@ def _add_up(sub) -> None:
         metavar="S",
         help="simulated seconds (default: 30, as in the paper, for the helix; until Ctrl-C "
         "for hover)",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="a fleet: one plant simulating N vehicles on a 3 m grid (seed + i each), a "
+        "controller per vehicle (zenoh keys quadctl/uav<i+1>/, system id 1 + i), all "
+        "meeting at one zenoh router; records and plots under OUT/uav<i+1>/ (default 1)",
     )
     add_gains(p)
     add_vehicle_file(p)

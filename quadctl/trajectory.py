@@ -42,15 +42,17 @@ class Trajectory(Protocol):
 
 
 class Helix(Trajectory):
-    """The paper's path p^d(τ) = [(1+τ)cos(τ/2), (4+τ/10)sin(τ/2), 1+τ/2], ψ^d = 0, τ = t - t0.
+    """The paper's path p^d(τ) = [(1+τ)cos(τ/2), (4+τ/10)sin(τ/2), 1+τ/2], ψ^d = 0, τ = t - t0,
+    shifted by `origin` (a vehicle of a fleet flies it from where it starts).
 
     The formula is evaluated for every t (also τ < 0); the scenario decides the duration.
     """
 
-    __slots__ = ("end_time", "name", "t0")
+    __slots__ = ("end_time", "name", "origin", "t0")
 
-    def __init__(self, t0: float = 0.0) -> None:
+    def __init__(self, t0: float = 0.0, origin: Sequence[float] = ZERO3) -> None:
         self.t0 = float(t0)
+        self.origin = _vec3(origin, "origin")
         self.end_time: float | None = None
         self.name = "helix"
 
@@ -61,8 +63,9 @@ class Helix(Trajectory):
         s = math.sin(0.5 * tau)
         rx = 1.0 + tau
         ry = 4.0 + 0.1 * tau
+        ox, oy, oz = self.origin
         return Reference(
-            (rx * c, ry * s, 1.0 + 0.5 * tau),
+            (ox + rx * c, oy + ry * s, oz + 1.0 + 0.5 * tau),
             (c - 0.5 * rx * s, 0.1 * s + 0.5 * ry * c, 0.5),
             (-s - 0.25 * rx * c, 0.1 * c - 0.25 * ry * s, 0.0),
             0.0,
@@ -327,11 +330,13 @@ def stopping_point(position: Vec3, velocity: Vec3, max_accel: float) -> Vec3:
 PAPER_DURATION_S = 30.0
 
 
-def paper_helix(t0: float, max_speed: float, max_accel: float) -> Trajectory:
-    """The paper's helix for its 30 s from t0, then a smooth stop: its radius and speed keep
-    growing (≈ 11 m/s at 30 s, beyond |x| = 100 m after 99 s), so an open-ended flight
-    brakes from the helix's last state to rest and holds there."""
-    helix = Helix(t0)
+def paper_helix(
+    t0: float, max_speed: float, max_accel: float, origin: Sequence[float] = ZERO3
+) -> Trajectory:
+    """The paper's helix for its 30 s from t0 (shifted by `origin`), then a smooth stop: its
+    radius and speed keep growing (≈ 11 m/s at 30 s, beyond |x| = 100 m after 99 s), so an
+    open-ended flight brakes from the helix's last state to rest and holds there."""
+    helix = Helix(t0, origin)
     t_end = t0 + PAPER_DURATION_S
     last = helix.sample(t_end)
     stop = setpoint_trajectory(

@@ -15,6 +15,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
@@ -27,8 +28,10 @@ PLANT_PORT = 4560
 START_TIMEOUT_S = 10.0
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
+AFTER_PLANT_S = 5.0  # controllers still running this long after the plant ended are stopped
 TLOG_FILE = "flight.tlog"
 CONTROLLER_RECORD_FILE = "controller_record.npz"
+FLEET_SPIN_MS = 0.3  # a real-time fleet's plant busy-waits this little: the controllers need cores
 
 
 def _port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
@@ -54,6 +57,17 @@ def free_port(preferred: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def free_ports(preferred: int, count: int, host: str = "127.0.0.1") -> int:
+    """The first of `count` consecutive free UDP ports: from `preferred` if they are free,
+    else from a port the kernel hands out."""
+    start = preferred
+    for _ in range(100):
+        if all(_port_free(start + i, host) for i in range(count)):
+            return start
+        start = free_port(0, host) if start == preferred else start + count
+    raise UsageError(f"no {count} consecutive free udp ports on {host}")
 
 
 def default_run_dir() -> Path:
@@ -93,7 +107,7 @@ def _wait_bound(port: int, plant: subprocess.Popen) -> None:
 
 def _zenoh_options(args) -> list[str]:
     """The controller's zenoh options: the user's config, or a free loopback endpoint."""
-    options = ["--vehicle", args.vehicle]
+    options = ["--vehicle", args.vehicle or "uav1"]
     if args.flight_volume is not None:
         v = args.flight_volume
         options += ["--flight-volume", f"{v.x_max!r},{v.y_max!r},{v.z_min!r},{v.z_max!r}"]
@@ -101,6 +115,8 @@ def _zenoh_options(args) -> list[str]:
         return [*options, "--zenoh-config", str(Path(args.secure) / "controller.json5")]
     if args.zenoh_config:
         return [*options, "--zenoh-config", args.zenoh_config]
+    if args.zenoh_connect:
+        return [*options, "--zenoh-connect", args.zenoh_connect]
     endpoint = args.zenoh_endpoint
     if endpoint is None:
         from bridge.zenoh_link import DEFAULT_PORT
@@ -113,6 +129,32 @@ def _zenoh_options(args) -> list[str]:
                 file=sys.stderr,
             )
     return [*options, "--zenoh-endpoint", endpoint]
+
+
+def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str], list[list[str]]]:
+    """The plant of `--vehicles N` and a controller for each vehicle: vehicle i on plant
+    port + i, system id 1 + i, zenoh keys quadctl/uav<i+1>/... through the router at
+    `router` (unless --zenoh-config names another), record and tlog under out/uav<i+1>/."""
+    n = args.vehicles
+    plant, first = _commands(args, port, out)
+    plant += ["--vehicles", str(n)]
+    if realtime(args):
+        plant += ["--spin-ms", repr(FLEET_SPIN_MS)]  # the controllers need the cores
+    controllers = []
+    for i in range(n):
+        name = f"uav{i + 1}"
+        mine = out / name
+        mine.mkdir(parents=True, exist_ok=True)
+        cmd = list(first)
+        cmd[cmd.index("--plant") + 1] = f"udpout:127.0.0.1:{port + i}"
+        cmd[cmd.index("--out") + 1] = str(mine)
+        cmd[cmd.index("--tlog") + 1] = str(mine / TLOG_FILE)
+        cmd[cmd.index("--vehicle") + 1] = name
+        if "--zenoh-endpoint" in cmd:  # the fleet meets its senders at up's router
+            k = cmd.index("--zenoh-endpoint")
+            cmd[k : k + 2] = ["--zenoh-connect", router]
+        controllers.append([*cmd, "--instance", str(i)])
+    return plant, controllers
 
 
 def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
@@ -239,6 +281,79 @@ def _start_router(secure: str) -> subprocess.Popen:
     return router
 
 
+def _start_plain_router(endpoint: str) -> subprocess.Popen:
+    """A fleet's meeting point: `quadctl router` on `endpoint`, once it accepts connections."""
+    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    router = subprocess.Popen(
+        [sys.executable, "-m", "quadctl", "router", "--listen", endpoint],
+        stdin=subprocess.DEVNULL,
+    )
+    _wait_listening(host.strip("[]"), int(port), router, endpoint)
+    return router
+
+
+def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -> None:
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while _port_free(port, host, socket.SOCK_STREAM):
+        if router.poll() is not None:
+            raise UsageError(f"the router exited with status {router.returncode}")
+        if time.monotonic() > deadline:
+            router.kill()
+            raise UsageError(f"the router did not listen on {what} in {START_TIMEOUT_S:g} s")
+        time.sleep(0.02)
+
+
+def _relay(stream, summary: list[str]) -> None:
+    """Pass a child's stderr through, keeping its `summary` line (in the background)."""
+
+    def run() -> None:
+        for line in stream:
+            sys.stderr.write(line)
+            if " summary " in line and line.startswith("plant: summary"):
+                summary.append(line.strip())
+
+    threading.Thread(target=run, daemon=True).start()
+
+
+def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted) -> int:
+    """Each vehicle's metrics from its truth, its plots, one plot of the fleet; one JSON
+    object (`--json`) or a table with a row per vehicle."""
+    from quadctl.offline.metrics import format_fleet
+    from quadctl.offline.report import draw_fleet, draw_report
+
+    vehicles = []
+    for i, stdout in enumerate(outputs):
+        name = f"uav{i + 1}"
+        seen = json.loads(stdout) if stdout.strip() else None
+        metrics = _truth_metrics(out / name, seen) if seen is not None else None
+        if metrics is not None:
+            draw_report(out / name)
+        vehicles.append({"name": name, **(metrics or {"error": "no metrics"})})
+    time.sleep(0.2)  # the relay thread's last line
+    plant = {}
+    if plant_summary:
+        plant = dict(kv.split("=", 1) for kv in plant_summary[-1].split(" summary ", 1)[1].split())
+    if "missed" in plant:
+        plant["missed_deadlines"] = plant.pop("missed")
+    fleet_plot = draw_fleet(out, [v["name"] for v in vehicles])
+    print(
+        f"up: records (true states from the plant), tlogs and plots per vehicle under {out}, "
+        f"the fleet in {fleet_plot}",
+        file=sys.stderr,
+    )
+    report = {"vehicles": vehicles, "plant": plant}
+    mode = f"real time x{args.speed_factor or 1.0:g}" if realtime(args) else "lockstep"
+    header = (
+        f"{len(vehicles)} vehicles, scenario {args.scenario}, seed {args.seed} + i, "
+        f"{mode}, trajectory {args.trajectory}" + (" — interrupted" if interrupted else "")
+    )
+    print(json.dumps(report) if args.json else format_fleet(report, header), flush=True)
+    if interrupted:
+        return 130
+    ok = all(s == 0 for s in statuses) and all("error" not in v for v in vehicles)
+    return 0 if ok else 1
+
+
 def realtime(args) -> bool:
     """Real time when asked, and for open-ended runs (hover until stopped, for flying from
     another shell) unless --lockstep is given."""
@@ -249,25 +364,61 @@ def fly_up(args) -> int:
     """Run the flight of `args` (see `quadctl up --help`); the exit status."""
     out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
-    port = free_port(PLANT_PORT)
-    plant_cmd, controller_cmd = _commands(args, port, out)
+    fleet = getattr(args, "vehicles", 1) > 1
+    port = free_ports(PLANT_PORT, args.vehicles) if fleet else free_port(PLANT_PORT)
+    router = None
+    if fleet:
+        from bridge.zenoh_link import DEFAULT_PORT
+
+        tcp = (
+            args.zenoh_endpoint
+            or f"tcp/127.0.0.1:{free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)}"
+        )
+        router = tcp
+        plant_cmd, controller_cmds = _fleet_commands(args, port, out, router)
+    else:
+        plant_cmd, controller_cmd = _commands(args, port, out)
+        controller_cmds = [controller_cmd]
     procs: list[subprocess.Popen] = []
     interrupted = False
-    controller: subprocess.Popen | None = None
+    controllers: list[subprocess.Popen] = []
+    plant_summary: list[str] = []
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        plant = subprocess.Popen(plant_cmd, stdin=subprocess.DEVNULL)
+        plant = subprocess.Popen(
+            plant_cmd,
+            stdin=subprocess.DEVNULL,
+            stderr=subprocess.PIPE if fleet else None,
+            text=True,
+        )
         procs.append(plant)
+        if fleet:
+            _relay(plant.stderr, plant_summary)
         _wait_bound(port, plant)
         if args.secure:
             procs.append(_start_router(args.secure))
-        controller = subprocess.Popen(
-            controller_cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True
-        )
-        procs.insert(1, controller)  # stopped before the router, which carries its last words
-        while controller.poll() is None:
-            if plant.poll() is not None and plant.returncode != 0:
-                raise UsageError(f"the plant failed with status {plant.returncode}")
+        elif fleet and args.zenoh_config is None:
+            procs.append(_start_plain_router(router))
+            print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
+                  f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip
+        for cmd in controller_cmds:
+            controllers.append(
+                subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+            )
+        procs[1:1] = controllers  # stopped before the router, which carries their last words
+        plant_done = None
+        while any(c.poll() is None for c in controllers):
+            if plant.poll() is not None:
+                if plant.returncode != 0:
+                    raise UsageError(f"the plant failed with status {plant.returncode}")
+                plant_done = plant_done or time.monotonic()
+                if time.monotonic() - plant_done > AFTER_PLANT_S:
+                    print(  # a controller that lost its vehicle waits for states for ever
+                        f"up: the plant finished {AFTER_PLANT_S:g} s ago; stopping the "
+                        "controllers still waiting for states",
+                        file=sys.stderr,
+                    )
+                    break
             time.sleep(POLL_S)
     except (KeyboardInterrupt, _Terminated):
         interrupted = True
@@ -282,8 +433,11 @@ def fly_up(args) -> int:
         finally:
             signal.signal(signal.SIGINT, previous_int)
             signal.signal(signal.SIGTERM, previous)
-    stdout = controller.stdout.read() if controller is not None and controller.stdout else ""
     statuses = [p.returncode for p in procs]
+    outputs = [c.stdout.read() if c.stdout else "" for c in controllers]
+    if fleet:
+        return _fleet_report(args, out, outputs, plant_summary, statuses, interrupted)
+    stdout = outputs[0] if outputs else ""
     controller_metrics = json.loads(stdout) if stdout.strip() else None
     if controller_metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)

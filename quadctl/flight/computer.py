@@ -64,9 +64,9 @@ class EstimatorSettings:
 
 def initial_trajectory(kind: str, state: VehicleState, limits: LimitParams) -> Trajectory:
     """The trajectory a flight starts on, anchored at its first state (the helix: the
-    paper's 30 s, then a smooth stop)."""
+    paper's 30 s from where the vehicle stands, then a smooth stop)."""
     if kind == "helix":
-        return paper_helix(state.t, limits.max_speed, limits.max_accel)
+        return paper_helix(state.t, limits.max_speed, limits.max_accel, state.position)
     if kind == "hover":
         return Hover(state.position, state.attitude[2])
     raise ValueError(f"unknown trajectory {kind!r} (choose {', '.join(INITIAL_TRAJECTORIES)})")

@@ -95,3 +95,30 @@ def format_metrics(m: dict, header: str) -> str:
     lines = [header, "-" * max(len(header), width + 20)]
     lines += [f"{name:<{width}}  {value}" for name, value in rows]
     return "\n".join(lines)
+
+
+def format_fleet(report: dict, header: str) -> str:
+    """A fleet's table: a row per vehicle (worst axis of the errors), then the plant's
+    clock."""
+    rows = [("vehicle", "settle s", "RMS m (worst)", "peak m (worst)", "at limit s")]
+    for v in report["vehicles"]:
+        if "error" in v:
+            rows.append((v["name"], v["error"], "", "", ""))
+            continue
+        settle = v.get("settle_time_s")
+        rms, peak = v.get("rms_error_m"), v.get("peak_error_m")
+        rows.append((
+            v["name"],
+            "never" if settle is None else f"{settle:.3f}",
+            "n/a" if rms is None else f"{max(rms):.4f}",
+            "n/a" if peak is None else f"{max(peak):.4f}",
+            f"{v['motor_saturation_s']:.3f}",
+        ))  # fmt: skip
+    widths = [max(len(r[k]) for r in rows) for k in range(5)]
+    lines = [header, "-" * max(len(header), sum(widths) + 8)]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    plant = report.get("plant", {})
+    keys = ("steps", "sim_s", "wall_s", "missed_deadlines", "jitter_p99_us")
+    if plant:
+        lines.append("plant: " + ", ".join(f"{k} {plant[k]}" for k in keys if k in plant))
+    return "\n".join(lines)

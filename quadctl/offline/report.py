@@ -100,3 +100,27 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def draw_fleet(directory: Path | str, names: list[str]) -> Path:
+    """fleet.png: every vehicle's true 3-D path (and its reference, dashed) in one plot,
+    from the records under directory/<name>/."""
+    directory = Path(directory)
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    drawn = 0
+    for name in names:
+        try:
+            rec = load(directory / name)
+        except (OSError, KeyError, ValueError):
+            continue  # a vehicle that wrote no record
+        drawn += 1
+        (line,) = ax.plot(*rec["position"].T, label=name)
+        ax.plot(*rec["position_d"].T, "--", color=line.get_color(), alpha=0.5)
+    ax.set_xlabel("x (E) [m]")
+    ax.set_ylabel("y (N) [m]")
+    ax.set_zlabel("z (up) [m]")
+    ax.set_title(f"the fleet: {len(names)} vehicles (dashed: references)")
+    if drawn:
+        ax.legend(loc="upper left", fontsize="small")
+    return _save(fig, directory / "fleet.png")
