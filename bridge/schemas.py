@@ -563,12 +563,14 @@ def encode_state(
     mode: str,
     motors: Sequence[float] | None = None,
     link: Mapping[str, Any] | None = None,
+    nearest: tuple[str, float] | None = None,
 ) -> bytes:
     """State payload for ``quadctl/<v>/state``.
 
     ``attitude`` is [roll, pitch, yaw], ``setpoint`` the reference position, ``error`` is
     p^d - p, ``motors`` the 4 rotor speeds (rad/s), ``link`` the health of the plant link
-    (states_per_s, loss, reordered, duplicates, age_p50_ms, age_p99_ms, ...).  Vectors keep
+    (states_per_s, loss, reordered, duplicates, age_p50_ms, age_p99_ms, ...), ``nearest``
+    the closest other vehicle of a fleet ({"vehicle", "distance_m"}).  Vectors keep
     6 significant digits and
     ``t`` is rounded to microseconds; non-finite values are sent as null so the publisher
     never fails and the payload stays valid JSON.
@@ -587,6 +589,8 @@ def encode_state(
         obj["motors"] = _vec_state(motors, "motors", 4)
     if link is not None:
         obj["link"] = _sanitize(link)
+    if nearest is not None:  # a fleet: the closest other vehicle
+        obj["nearest"] = {"vehicle": nearest[0], "distance_m": round(float(nearest[1]), 4)}
     return _dumps(obj)
 
 
@@ -659,12 +663,13 @@ class Keys:
     state: str = _dc_field(init=False)
     status: str = _dc_field(init=False)
     alive: str = _dc_field(init=False)
+    plan: str = _dc_field(init=False)
 
     def __post_init__(self) -> None:
         name = self.vehicle
         if not isinstance(name, str) or _VEHICLE_RE.fullmatch(name) is None:
             raise ValueError(f"invalid vehicle name {name!r}: use letters, digits, '_' or '-'")
-        for attr in ("setpoint", "waypoints", "trajectory", "state", "status", "alive"):
+        for attr in ("setpoint", "waypoints", "trajectory", "state", "status", "alive", "plan"):
             object.__setattr__(self, attr, f"quadctl/{name}/{attr}")
 
     def command(self, kind: str) -> str:
@@ -672,6 +677,34 @@ class Keys:
         if kind not in COMMAND_KINDS:
             raise ValueError(f"unknown command kind {kind!r}")
         return getattr(self, kind)
+
+
+#: every vehicle's state and plan (a fleet's controllers watch each other)
+FLEET_STATES = "quadctl/*/state"
+FLEET_PLANS = "quadctl/*/plan"
+
+
+def vehicle_of(key: str) -> str:
+    """The vehicle name in a key quadctl/<vehicle>/..."""
+    return key.split("/")[1]
+
+
+def encode_plan(samples: Sequence[Sequence[float]]) -> bytes:
+    """Plan payload for ``quadctl/<v>/plan``: {"samples": [[t, x, y, z], ...]} in the
+    plant's simulated time (SPEC §7, the separation monitor)."""
+    return _dumps({"samples": [[round(float(c), 4) for c in s] for s in samples]})
+
+
+def decode_plan(raw: Raw) -> list[tuple[float, float, float, float]]:
+    obj = _load(raw)
+    if not isinstance(obj, dict) or not isinstance(obj.get("samples"), list):
+        raise SchemaError("samples", "expected an object with an array of [t, x, y, z]")
+    out = []
+    for i, item in enumerate(obj["samples"]):
+        if not isinstance(item, list) or len(item) != 4:
+            raise SchemaError(f"samples[{i}]", "expected [t, x, y, z]")
+        out.append(tuple(_number(v, f"samples[{i}][{k}]") for k, v in enumerate(item)))
+    return out
 
 
 def keys(vehicle: str = DEFAULT_VEHICLE) -> Keys:

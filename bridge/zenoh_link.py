@@ -133,6 +133,44 @@ class ControllerLink:
                 session.declare_queryable(key, lambda query, kind=kind: self._on_query(kind, query))
             )
         self._token = session.liveliness().declare_token(keys.alive)
+        self._plan = session.declare_publisher(keys.plan)
+        self.monitor = None  # a SeparationMonitor: the fleet's states and plans go to it
+        self.bad_fleet_payloads = 0
+
+    def watch_fleet(self, monitor) -> None:
+        """Feed `monitor` every other vehicle's state and plan (quadctl/*/state, /plan)."""
+        self.monitor = monitor
+        self._entities.append(
+            self.session.declare_subscriber(schemas.FLEET_STATES, self._on_fleet_state)
+        )
+        self._entities.append(
+            self.session.declare_subscriber(schemas.FLEET_PLANS, self._on_fleet_plan)
+        )
+
+    def _on_fleet_state(self, sample: zenoh.Sample) -> None:
+        name = schemas.vehicle_of(str(sample.key_expr))
+        if name == self.keys.vehicle:
+            return
+        try:
+            position = schemas.decode_state(sample.payload.to_bytes())["position"]
+        except SchemaError:
+            self.bad_fleet_payloads += 1
+            return
+        if None not in position:
+            self.monitor.observe(name, position)
+
+    def _on_fleet_plan(self, sample: zenoh.Sample) -> None:
+        name = schemas.vehicle_of(str(sample.key_expr))
+        if name == self.keys.vehicle:
+            return
+        try:
+            self.monitor.plan(name, schemas.decode_plan(sample.payload.to_bytes()))
+        except SchemaError:
+            self.bad_fleet_payloads += 1
+
+    def publish_plan(self, samples) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._plan.put(schemas.encode_plan(samples))
 
     def publish_state(self, payload: bytes) -> None:
         self._state.put(payload)
@@ -191,7 +229,7 @@ class ControllerLink:
             self._refuse(kind, error or "refused")
 
     def close(self) -> None:
-        for entity in (self._token, self._state, self._status, *self._entities):
+        for entity in (self._token, self._state, self._status, self._plan, *self._entities):
             with contextlib.suppress(Exception):  # already gone with the session
                 entity.undeclare()
         self._entities.clear()

@@ -105,9 +105,90 @@ def _fmt(vec) -> str:
     return "[" + ", ".join("   nan" if v is None else f"{v:7.3f}" for v in vec) + "]"
 
 
+FLEET_REFRESH_S = 0.5  # the fleet table is redrawn this often (and plain lines printed)
+
+
+def fleet_table(seen: dict[str, dict]) -> list[str]:
+    """A row per vehicle seen: mode, position, error, link health, nearest neighbour."""
+    rows = [f"{'vehicle':<10} {'t':>8}  {'mode':<10} {'position':<27} {'|error| m':>9}  "
+            f"{'loss':>5} {'age p99':>8}  nearest"]  # fmt: skip
+    for name in sorted(seen):
+        s = seen[name]
+        err = s["error"]
+        size = None if None in err else sum(e * e for e in err) ** 0.5
+        link = s.get("link") or {}
+        near = s.get("nearest")
+        loss, age = link.get("loss"), link.get("age_p99_ms")
+        rows.append(
+            f"{name:<10} {s['t'] if s['t'] is not None else float('nan'):8.2f}  "
+            f"{s['mode']:<10} {_fmt(s['position']):<27} "
+            f"{'n/a' if size is None else f'{size:.3f}':>9}  "
+            f"{'' if loss is None else f'{loss:.0%}':>5} "
+            f"{'' if age is None else f'{age:.1f} ms':>8}  "
+            + (f"{near['vehicle']} {near['distance_m']:.2f} m" if near else "-")
+        )
+    return rows
+
+
+def watch_fleet(args, session) -> int:
+    """Every vehicle's state (quadctl/*/state) as a table: redrawn in place on a terminal,
+    printed as lines otherwise; separation and other status events as they come."""
+    import threading
+
+    seen: dict[str, dict] = {}
+    events: list[str] = []
+    lock = threading.Lock()
+
+    def on_state(sample):
+        name = schemas.vehicle_of(str(sample.key_expr))
+        try:
+            state = schemas.decode_state(sample.payload.to_bytes())
+        except schemas.SchemaError:
+            return
+        with lock:
+            seen[name] = state
+
+    def on_status(sample):
+        text = sample.payload.to_bytes().decode("utf-8", "replace")
+        with lock:
+            events.append(f"{schemas.vehicle_of(str(sample.key_expr))}: {text}")
+
+    subscribers = [
+        session.declare_subscriber(schemas.FLEET_STATES, on_state),
+        session.declare_subscriber("quadctl/*/status", on_status),
+    ]
+    terminal = sys.stdout.isatty()
+    drawn = 0
+    deadline = None if args.timeout is None else time.monotonic() + args.timeout
+    try:
+        while args.count is None or drawn < args.count:
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            time.sleep(FLEET_REFRESH_S)
+            with lock:
+                rows, news = fleet_table(seen), events[:]
+                events.clear()
+            if len(rows) == 1:
+                continue
+            if terminal:
+                print("\x1b[H\x1b[2J" + "\n".join(rows), flush=True)  # home, clear, table
+            else:
+                print("\n".join(rows), flush=True)
+            for line in news[-10:]:
+                print(f"status {line}", flush=True)
+            drawn += 1
+    except KeyboardInterrupt:
+        pass
+    finally:
+        _close(subscribers, session)
+    return _watched(drawn, schemas.FLEET_STATES)
+
+
 def cmd_watch(args) -> int:
     import queue
 
+    if args.fleet:
+        return watch_fleet(args, _client_session(args))
     keys = schemas.keys(args.vehicle)
     session = _client_session(args)
     inbox: queue.Queue = queue.Queue(maxsize=1000)
@@ -154,11 +235,20 @@ def cmd_watch(args) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        for sub in subscribers:
-            sub.undeclare()
-        session.close()
+        _close(subscribers, session)
+    return _watched(shown, keys.state)
+
+
+def _close(subscribers, session) -> None:
+    for sub in subscribers:
+        sub.undeclare()
+    session.close()
+
+
+def _watched(shown: int, key: str) -> int:
+    """The exit status of a watch that showed `shown` states (2: none came)."""
     if shown == 0:
-        print(f"quadctl watch: no state on {keys.state}", file=sys.stderr)
+        print(f"quadctl watch: no state on {key}", file=sys.stderr)
         return EXIT_NO_ANSWER
     return 0
 
@@ -227,4 +317,10 @@ def add_client_parsers(sub) -> None:
     p.add_argument("--count", type=positive_int, metavar="N", help="stop after N states")
     p.add_argument("--timeout", type=positive_float, metavar="S", help="stop after S seconds")
     p.add_argument("--json", action="store_true", help="print the raw JSON states")
+    p.add_argument(
+        "--fleet",
+        action="store_true",
+        help="every vehicle seen: a table (mode, position, error, link, nearest neighbour) "
+        "redrawn in place on a terminal, plain lines otherwise; --count N tables",
+    )
     p.set_defaults(func=cmd_watch)

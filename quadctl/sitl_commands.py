@@ -116,6 +116,14 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         help="without --zenoh-config: listen here (default tcp/127.0.0.1:7447 + instance)",
     )
     p.add_argument(
+        "--separation",
+        type=positive_float,
+        metavar="M",
+        help="a fleet: each controller watches the others' zenoh states and plans; closer "
+        "than M is a `separation` status event, a command whose plan would come closer to "
+        "another's plan is refused (default 1)",
+    )
+    p.add_argument(
         "--zenoh-connect",
         metavar="ENDPOINT",
         help="without --zenoh-config: connect to a router there instead of listening (a "
@@ -391,6 +399,7 @@ def _add_plant(sub) -> None:
 
 def cmd_controller(args) -> int:
     from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError, TlogWriter
+    from quadctl.fleet.separation import DEFAULT_THRESHOLD_M
     from quadctl.flight.daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
 
     _check_on_ground(args)
@@ -412,6 +421,7 @@ def cmd_controller(args) -> int:
         estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
         on_ground=args.on_ground,
+        separation=args.separation or DEFAULT_THRESHOLD_M,
     )
     params = _parameter_store(args.params)
     plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"

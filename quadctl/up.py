@@ -108,6 +108,8 @@ def _wait_bound(port: int, plant: subprocess.Popen) -> None:
 def _zenoh_options(args) -> list[str]:
     """The controller's zenoh options: the user's config, or a free loopback endpoint."""
     options = ["--vehicle", args.vehicle or "uav1"]
+    if args.separation is not None:
+        options += ["--separation", repr(args.separation)]
     if args.flight_volume is not None:
         v = args.flight_volume
         options += ["--flight-volume", f"{v.x_max!r},{v.y_max!r},{v.z_min!r},{v.z_max!r}"]
@@ -374,7 +376,7 @@ def fly_up(args) -> int:
             args.zenoh_endpoint
             or f"tcp/127.0.0.1:{free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)}"
         )
-        router = tcp
+        router = args.zenoh_connect or tcp
         plant_cmd, controller_cmds = _fleet_commands(args, port, out, router)
     else:
         plant_cmd, controller_cmd = _commands(args, port, out)
@@ -397,7 +399,7 @@ def fly_up(args) -> int:
         _wait_bound(port, plant)
         if args.secure:
             procs.append(_start_router(args.secure))
-        elif fleet and args.zenoh_config is None:
+        elif fleet and args.zenoh_config is None and args.zenoh_connect is None:
             procs.append(_start_plain_router(router))
             print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
                   f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip

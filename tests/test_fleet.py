@@ -20,6 +20,7 @@ from sitl_harness import (
     start_plant,
 )
 
+from bridge import schemas
 from plant.daemon import fleet_url, grid_starts
 from quadctl.record import TRUTH_FILE, load
 
@@ -77,7 +78,9 @@ def test_a_lockstep_fleet_of_three_flies_each_vehicle_as_it_flies_alone(daemons,
 
 def test_a_realtime_fleet_of_three_stays_on_its_paths(tmp_path):
     """Real time, three vehicles, 6 s: every vehicle's helix (from its own start) flown
-    within 2 mm RMS after 3 s, by the plant's truth."""
+    within 1 cm RMS after 3 s, by the plant's truth (0.6 mm on a quiet machine, 5.8 mm
+    seen when busy: three controllers and the plant are at the edge of two cores, see
+    bench_fleet; five lose their vehicles)."""
     out = tmp_path / "fleet"
     up = subprocess.run(
         [*CLI, "up", "--vehicles", "3", "--realtime", "--duration", "6", "--gcs", "none",
@@ -92,7 +95,7 @@ def test_a_realtime_fleet_of_three_stays_on_its_paths(tmp_path):
         err = rec["position_d"] - rec["position"]
         rms = np.sqrt(np.mean(err[rec["t"] >= 3.0] ** 2, axis=0))
         print(f"uav{k + 1}: RMS after 3 s {np.round(rms * 1e3, 2).tolist()} mm")
-        assert rms.max() < 0.002
+        assert rms.max() < 0.01
         assert np.abs(rec["position_d"][0] - (start[0] + 1.0, start[1], 1.0)).max() < 0.01
 
 
@@ -123,11 +126,92 @@ def test_send_addresses_one_vehicle_of_the_fleet(tmp_path):
             raise AssertionError(f"uav3 not at the setpoint: {p}")
         first = watchers[0].latest_state()["position"]
         assert np.linalg.norm(np.array(first) - (0.0, 0.0, 0.0)) < 0.05  # uav1 stayed
+        table = subprocess.run(
+            [*CLI, "watch", "--fleet", "--count", "2", "--zenoh-endpoint", endpoint],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+        assert table.returncode == 0, table.stderr
+        rows = [r for r in table.stdout.splitlines() if r.startswith("uav")]
+        assert {r.split()[0] for r in rows} == {"uav1", "uav2", "uav3"}
+        first_row = next(r for r in rows if r.startswith("uav1"))
+        assert first_row.endswith("uav2 3.00 m")  # its nearest neighbour on the grid
     finally:
         for w in watchers:
             w.close()
         up.proc.send_signal(signal.SIGINT)
         try:
             up.proc.wait(60)  # stopped, then every vehicle's metrics and plots
+        finally:
+            up.kill()
+
+
+def send(endpoint: str, vehicle: str, *point: float) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, "send", "setpoint", *map(str, point), "--vehicle", vehicle, "--zenoh-endpoint",
+         endpoint, "--timeout", "5"],
+        capture_output=True, text=True, timeout=30,
+    )  # fmt: skip
+
+
+def test_separation_events_conflicting_plans_and_a_router_restart(daemons, tmp_path):
+    """A fleet of 2 at its own router. A plan that would bring uav1 within 1 m of uav2's
+    is refused naming uav2 and the time; a vehicle seen within 1 m (a third one, published
+    here) is a `separation` event naming it, and its plan blocks a command too; the router
+    restarted mid-flight: the fleet keeps flying and `send` is acknowledged again."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = daemons("router", "--listen", endpoint)
+    router.wait_line("router: .* listening")
+    up = Daemon("up", "--vehicles", "2", "--trajectory", "hover", "--realtime", "--gcs", "none",
+                "--zenoh-connect", endpoint, "--out", str(tmp_path / "fleet"))  # fmt: skip
+    watcher = None
+    try:
+        up.wait_line(r"plant: uav2: controller at", timeout=30)
+        time.sleep(2.0)
+        watcher = Client(endpoint, vehicle="uav1")
+        assert send(endpoint, "uav2", 3, 0, 2).returncode == 0  # up from its grid point
+        time.sleep(1.5)  # its plan published
+        refused = send(endpoint, "uav1", 3, 0.5, 2)
+        assert refused.returncode == 1 and "uav2" in refused.stderr, refused.stderr
+        assert "t = " in refused.stderr
+        assert send(endpoint, "uav1", 0, 0, 2).returncode == 0  # straight up: clear
+
+        # a third vehicle, "ghost", as its controller would publish it
+        pub_state = watcher.session.declare_publisher("quadctl/ghost/state")
+        pub_plan = watcher.session.declare_publisher("quadctl/ghost/plan")
+        ghost = (0.5, 0.0, 2.0)
+        for _ in range(20):
+            pub_state.put(schemas.encode_state(0.0, ghost, (0,) * 3, (0,) * 3, ghost, (0,) * 3,
+                                               "hover"))  # fmt: skip
+            pub_plan.put(schemas.encode_plan([(0.0, 0.0, -3.0, 2.0), (1e6, 0.0, -3.0, 2.0)]))
+            time.sleep(0.05)
+        event = watcher.wait_status("separation", timeout=5.0)
+        assert event["vehicle"] == "ghost" and event["distance_m"] < 1.0
+        state = watcher.latest_state()
+        assert state["nearest"]["vehicle"] == "ghost"
+        blocked = send(endpoint, "uav1", 0, -3, 2)
+        assert blocked.returncode == 1 and "ghost" in blocked.stderr, blocked.stderr
+        pub_state.undeclare()
+        pub_plan.undeclare()
+        watcher.close()
+        watcher = None
+
+        router.stop(signal.SIGINT)
+        time.sleep(1.0)
+        router = daemons("router", "--listen", endpoint)
+        router.wait_line("router: .* listening")
+        restarted = time.monotonic()
+        while True:
+            answer = send(endpoint, "uav2", 3, 0, 3)
+            if answer.returncode == 0:
+                break
+            assert time.monotonic() - restarted < 5.0, answer.stderr
+        assert time.monotonic() - restarted < 5.0
+        assert not any("failsafe" in line for line in up.lines)  # flying all along
+    finally:
+        if watcher is not None:
+            watcher.close()
+        up.proc.send_signal(signal.SIGINT)
+        try:
+            up.proc.wait(60)
         finally:
             up.kill()

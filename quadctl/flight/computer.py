@@ -106,6 +106,7 @@ class FlightComputer:
         )
         self.notices: collections.deque[tuple[str, str]] = collections.deque(maxlen=100)
         self.references: ReferenceManager | None = None
+        self.plan_check = None  # the fleet's separation check of every plan (see references)
         self.reference: Reference | None = None  # the last reference flown
         self.estimate: VehicleState | None = None  # at the newest measurement
         self.seen: VehicleState | None = None  # what the law was given at the last command
@@ -163,6 +164,7 @@ class FlightComputer:
         self.references = ReferenceManager(
             first, self.vehicle.limits, self.volume, self.dt, self.lockstep
         )
+        self.references.plan_check = self.plan_check
         self._sync_flying()
         self.history.clear()
         self._reset_at(state, first.sample(state.t))

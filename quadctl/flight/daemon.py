@@ -51,6 +51,7 @@ from bridge.gcs import GcsServer, ParameterStore, telemetry
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.control import ControlOutput
+from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor, sample_plan
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
 from quadctl.offline.metrics import flight_metrics
@@ -69,6 +70,7 @@ GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most
 DRAIN_READS = 256  # datagrams of the plant link read before the next command, at most
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+PLAN_S = 1.0  # the plan is published again this often (wall clock), and on every new one
 RESTART_JUMP_US = 500_000  # two states this much older than the newest: the plant restarted
 RESTART_REPEATS = 3  # or one older stamp this many times in a row
 WAITING_NOTICE_S = 2.0  # no state at all this long after the start: say so, once
@@ -94,6 +96,7 @@ class ControllerSettings:
     vehicle_name: str = schemas.DEFAULT_VEHICLE
     volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
     on_ground: bool = False  # start disarmed on the ground, waiting for a GCS or zenoh
+    separation: float = DEFAULT_THRESHOLD_M  # a fleet: closer than this to another is said
 
 
 class ControllerDaemon:
@@ -161,6 +164,8 @@ class ControllerDaemon:
         self._next_heartbeat = 0.0
         self._next_link_status = 0.0
         self._next_gcs_poll = 0.0
+        self._next_plan_pub = 0.0
+        self.monitor: SeparationMonitor | None = None  # with zenoh: the fleet around
         self._link_degraded = False
         self._next_timesync = 0.0
         self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
@@ -183,6 +188,8 @@ class ControllerDaemon:
             vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator, cfg.on_ground
         )
         self.params.apply(fc)
+        monitor = getattr(self, "monitor", None)
+        fc.plan_check = monitor.conflict_error if monitor is not None else None
         return fc
 
     @property
@@ -204,6 +211,7 @@ class ControllerDaemon:
         self._next_state_pub = now + 1.0 / STATE_HZ
         ref = self.fc.reference
         p, pd = state.position, ref.position
+        monitor = self.monitor
         link.publish_state(
             schemas.encode_state(
                 state.t,
@@ -215,8 +223,22 @@ class ControllerDaemon:
                 self.fc.mode,
                 out.omega,
                 self.link_health(),
+                monitor.nearest(p),
             )
         )
+        for other, distance in monitor.crossings(p):
+            text = f"within {distance:.2f} m of {other} (separation {monitor.threshold:g} m)"
+            print(f"controller: separation: {text}", file=sys.stderr, flush=True)
+            link.publish_status("separation", vehicle=other, distance_m=round(distance, 3))
+        if now >= self._next_plan_pub and self.fc.references is not None:
+            self._publish_plan(now)
+
+    def _publish_plan(self, now: float) -> None:
+        """The reference from now on, sampled, for the fleet's separation check; again
+        every `PLAN_S` (a vehicle that joins later hears it too)."""
+        self._next_plan_pub = now + PLAN_S
+        fc = self.fc
+        self.zenoh.publish_plan(sample_plan(fc.references.active, fc.t))
 
     def link_health(self) -> dict:
         """The plant link now: the last second's states, loss, reordering, duplicates and
@@ -409,6 +431,8 @@ class ControllerDaemon:
             if station is not None:
                 self._to_gcs(station.on_event(self.fc, event))
             if link is not None:
+                if event["event"] == "accepted":
+                    self._next_plan_pub = 0.0  # a new plan: tell the fleet at once
                 link.publish_status(event.pop("event"), **event)
 
     def _say_notices(self) -> None:
@@ -597,6 +621,9 @@ class ControllerDaemon:
                     self.cfg.volume,
                     self._on_command,
                 )
+                self.monitor = SeparationMonitor(self.cfg.vehicle_name, self.cfg.separation)
+                self.zenoh.watch_fleet(self.monitor)
+                self.fc.plan_check = self.monitor.conflict_error
             while not self.stop_requested and not (self.finished and self._lingered(clock())):
                 tick = self._next_tick
                 plant.timeout = (

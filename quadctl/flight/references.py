@@ -72,6 +72,9 @@ def _check_path(
 
 
 LAND_BELOW_M = 0.2  # a landing aims this far below the ground: the ground stops it
+#: plans never refused by `plan_check` (the fleet's separation): getting down, stopping
+UNCHECKED_KINDS = frozenset({"land", "hold", "takeoff", "rtl"})
+PLAN_CHECK_S = 0.01  # more wall time a plan may take when the fleet's check runs on it
 
 
 @dataclass(frozen=True)
@@ -231,6 +234,8 @@ class ReferenceManager:
     ):
         self.limits, self.volume, self.dt, self.lockstep = limits, volume, dt, lockstep
         self.flying = Flying()  # the ground, the cruise speed: set by the flight computer
+        #: (trajectory, t_start) → why it cannot be flown (another vehicle's plan), or None
+        self.plan_check: Callable[[object, float], str | None] | None = None
         self.active = trajectory
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         # wall seconds from a command's arrival to the first control step that flies it
@@ -439,6 +444,9 @@ class ReferenceManager:
                 start = base.sample(t_switch)
                 traj = plan(request.cmd, start, t_switch, self.limits, self.volume, self.flying)
                 error = None
+                check = self.plan_check
+                if check is not None and request.kind not in UNCHECKED_KINDS:
+                    error = check(traj, t_switch)
             except (SchemaError, ValueError) as exc:
                 error = str(exc)
             except Exception as exc:  # a planner bug must refuse the command, not wedge the loop
@@ -460,4 +468,6 @@ class ReferenceManager:
             return 0.0
         points = len(getattr(request.cmd, "waypoints", getattr(request.cmd, "items", ()))) + 1
         wall = (0.005 + 0.001 * points) * (2**request.attempt)  # planning: ≈ 0.5 ms a point
+        if self.plan_check is not None:  # the fleet's check: 0.2 ms alone, more under load
+            wall += PLAN_CHECK_S
         return math.ceil(wall * self._rate / self.dt) * self.dt

@@ -1,0 +1,68 @@
+"""The separation monitor alone (quadctl.fleet.separation) and its wire payloads."""
+
+from __future__ import annotations
+
+import pytest
+
+from bridge import schemas
+from quadctl.fleet.separation import SeparationMonitor, sample_plan
+from quadctl.state import ZERO3, Reference
+from quadctl.trajectory import Helix, Hover, setpoint_trajectory
+
+
+def test_nearest_and_crossings_said_once_until_clear():
+    m = SeparationMonitor("uav1", 1.0)
+    assert m.nearest((0, 0, 0)) is None
+    m.observe("uav2", (3.0, 0.0, 0.0))
+    m.observe("uav3", (0.0, 5.0, 0.0))
+    m.observe("uav1", (0.0, 0.0, 0.0))  # its own state: ignored
+    assert m.nearest((0, 0, 0)) == ("uav2", 3.0)
+    assert m.crossings((0, 0, 0)) == []
+    m.observe("uav2", (0.5, 0.0, 0.0))
+    assert m.crossings((0, 0, 0)) == [("uav2", 0.5)]
+    assert m.crossings((0, 0, 0)) == []  # said once
+    m.observe("uav2", (1.2, 0.0, 0.0))
+    assert m.crossings((0, 0, 0)) == []  # not clear yet (1.5 m), not close either
+    m.observe("uav2", (0.9, 0.0, 0.0))
+    assert m.crossings((0, 0, 0)) == []  # never left: not said again
+    m.observe("uav2", (2.0, 0.0, 0.0))
+    m.crossings((0, 0, 0))
+    m.observe("uav2", (0.2, 0.0, 0.0))
+    assert m.crossings((0, 0, 0)) == [("uav2", 0.2)]
+    m.forget("uav2")
+    assert m.nearest((0, 0, 0)) == ("uav3", 5.0)
+
+
+def test_a_plan_through_another_vehicles_plan_is_refused_with_its_name_and_time():
+    m = SeparationMonitor("uav1", 1.0)
+    m.plan("uav2", sample_plan(Hover((5.0, 0.0, 2.0)), 10.0))  # uav2 holds at (5, 0, 2)
+    start = Reference((0.0, 0.0, 2.0), ZERO3, ZERO3, 0.0)
+    through = setpoint_trajectory(start, 10.0, (10.0, 0.0, 2.0), 0.0, max_speed=2.0)
+    error = m.conflict_error(through, 10.0)
+    assert error is not None and "uav2" in error
+    t = float(error.split("t = ")[1].split(" s")[0])
+    x = through.sample(t).position[0]
+    assert 4.0 < x < 5.0  # the first sample within 1 m of uav2, on the way there
+    beside = setpoint_trajectory(start, 10.0, (10.0, 3.0, 2.0), 0.0, max_speed=2.0)
+    assert m.conflict_error(beside, 10.0) is None  # never within 1 m
+    later = setpoint_trajectory(start, 10.0, (0.0, 0.0, 5.0), 0.0)
+    assert m.conflict(sample_plan(later, 10.0)) is None
+
+
+def test_plans_are_compared_at_the_same_time():
+    """Two vehicles crossing the same point at different times do not conflict."""
+    m = SeparationMonitor("uav1", 1.0)
+    m.plan("uav2", [(0.0, 0.0, 0.0, 2.0), (1.0, 5.0, 0.0, 2.0), (2.0, 10.0, 0.0, 2.0)])
+    assert m.conflict([(0.0, 10.0, 0.0, 2.0), (2.0, 0.0, 0.0, 2.0)]) is None
+    assert m.conflict([(1.0, 5.0, 0.5, 2.0)])[0] == "uav2"
+
+
+def test_plan_payload_round_trip_and_refusals():
+    samples = sample_plan(Helix(0.0), 0.0)
+    assert len(samples) == 81 and samples[-1][0] == pytest.approx(20.0)
+    back = schemas.decode_plan(schemas.encode_plan(samples))
+    assert back[3] == pytest.approx(samples[3], abs=1e-4)
+    for bad in (b"[]", b'{"samples": [[1, 2, 3]]}', b'{"samples": [[1, 2, 3, "x"]]}'):
+        with pytest.raises(schemas.SchemaError):
+            schemas.decode_plan(bad)
+    assert schemas.vehicle_of("quadctl/uav7/plan") == "uav7"
