@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import signal
 import sys
 import time
@@ -276,7 +277,31 @@ def cmd_plant(args) -> int:
         SimulatedVehicle(vehicle, settings, link, i, starts[i], fleet)
         for i, link in enumerate(links)
     ]
+    if args.rt_priority is not None:
+        _real_time_priority(args.rt_priority, settings)
     return PlantDaemon(vehicles, settings).run()
+
+
+def _real_time_priority(priority: int, settings) -> None:
+    """SCHED_FIFO at `priority` for this process (the plant's loop), or say why not."""
+    if not settings.realtime:
+        raise UsageError("--rt-priority is for --realtime")
+    if settings.spin > 0.5 / (settings.rate * settings.speed_factor):
+        raise UsageError(
+            f"--rt-priority with --spin-ms {settings.spin * 1e3:g}: a real-time busy-wait of "
+            "more than half the period starves the rest of its core; give --spin-ms 0.3"
+        )
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
+    except (OSError, AttributeError) as exc:
+        print(
+            f"plant: warning: cannot run under SCHED_FIFO {priority} ({exc}; it needs root or "
+            "CAP_SYS_NICE): at normal priority, deadlines may slip when the cores are busy",
+            file=sys.stderr,
+            flush=True,
+        )
+    else:
+        print(f"plant: real-time priority SCHED_FIFO {priority}", file=sys.stderr, flush=True)
 
 
 def _starts(args, count: int) -> list[tuple[float, float, float]]:
@@ -335,6 +360,14 @@ def _add_plant(sub) -> None:
         metavar="N",
         help="simulate N vehicles on one clock, vehicle i on the --listen port + i with system "
         "id 1 + instance + i and seed + i (default 1)",
+    )
+    p.add_argument(
+        "--rt-priority",
+        type=positive_int,
+        metavar="P",
+        help="with --realtime: run the plant's loop under SCHED_FIFO priority P (1-99; root "
+        "or CAP_SYS_NICE), so controllers sharing the cores cannot delay its deadlines; "
+        "only with a short --spin-ms (a real-time busy-wait starves the rest of a core)",
     )
     p.add_argument(
         "--spacing",

@@ -31,6 +31,7 @@ POLL_S = 0.05
 AFTER_PLANT_S = 5.0  # controllers still running this long after the plant ended are stopped
 TLOG_FILE = "flight.tlog"
 CONTROLLER_RECORD_FILE = "controller_record.npz"
+FLEET_RT_PRIORITY = 10  # and runs under SCHED_FIFO (where it may): nothing delays its ticks
 FLEET_SPIN_MS = 0.3  # a real-time fleet's plant busy-waits this little: the controllers need cores
 
 
@@ -140,8 +141,8 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
     n = args.vehicles
     plant, first = _commands(args, port, out)
     plant += ["--vehicles", str(n)]
-    if realtime(args):
-        plant += ["--spin-ms", repr(FLEET_SPIN_MS)]  # the controllers need the cores
+    if realtime(args):  # the controllers need the cores; the plant its deadlines
+        plant += ["--spin-ms", repr(FLEET_SPIN_MS), "--rt-priority", str(FLEET_RT_PRIORITY)]
     controllers = []
     for i in range(n):
         name = f"uav{i + 1}"

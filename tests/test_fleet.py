@@ -215,3 +215,19 @@ def test_separation_events_conflicting_plans_and_a_router_restart(daemons, tmp_p
             up.proc.wait(60)
         finally:
             up.kill()
+
+
+def test_real_time_priority_is_refused_where_it_would_starve_a_core():
+    """--rt-priority: only in real time, and only with a short busy-wait (SCHED_FIFO
+    spinning the whole period would take the core from the controllers)."""
+    for extra, words in (
+        ((), "--rt-priority is for --realtime"),
+        (("--realtime",), "starves the rest of its core"),
+    ):
+        done = subprocess.run(
+            [*CLI, "plant", "--listen", f"udpin:127.0.0.1:{free_udp_port()}", "--rt-priority",
+             "10", *extra],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+        assert done.returncode == 2 and words in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
