@@ -1,8 +1,12 @@
-"""`quadctl plant`: the vehicle model of SPEC §1 behind a MAVLink link (SPEC §4).
+"""`quadctl plant`: the vehicle model of SPEC §1 behind a MAVLink link (SPEC §4), for one
+vehicle or a fleet on one clock (SPEC §7, `--vehicles N`).
 
 The plant listens (default udp 127.0.0.1:4560 + instance), learns its controller from the
 first HEARTBEAT or HIL_ACTUATOR_CONTROLS it receives, streams HIL_STATE (or
-HIL_STATE_QUATERNION) to it and applies the motor commands it answers with.
+HIL_STATE_QUATERNION) to it and applies the motor commands it answers with. A fleet is a
+`SimulatedVehicle` per vehicle (its model, seeded disturbances, truth and link: port + i,
+system id + i, seed + i) stepped together by `PlantDaemon`, the world: in lockstep once
+every vehicle has been answered, in real time at one deadline for all.
 
 - Lockstep (default): send state k, wait for the command whose time_usec echoes it, step one
   control period. A state left unanswered is sent again (a lost datagram must not stall the
