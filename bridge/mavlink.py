@@ -87,7 +87,8 @@ def new_mavlink(system: int, component: int) -> mavlink2.MAVLink:
     return mav
 
 
-def _pack(mav: mavlink2.MAVLink, msg) -> bytes:
+def pack_frame(mav: mavlink2.MAVLink, msg) -> bytes:
+    """`msg` as a frame from `mav` (its sequence number advanced)."""
     frame = msg.pack(mav)
     mav.seq = (mav.seq + 1) & 0xFF
     return frame
@@ -331,7 +332,7 @@ def encode_heartbeat(
     msg = mavlink2.MAVLink_heartbeat_message(
         mav_type, mavlink2.MAV_AUTOPILOT_GENERIC, base_mode, 0, system_status, 3
     )
-    return _pack(mav, msg)
+    return pack_frame(mav, msg)
 
 
 def encode_telemetry(
@@ -346,9 +347,9 @@ def encode_telemetry(
     vx, vy, vz = s.velocity
     lat, lon, alt = ltp.to_geodetic(x, y, z)
     return (
-        _pack(mav, mavlink2.MAVLink_attitude_message(ms, roll, pitch, yaw, p, -q, -r)),
-        _pack(mav, mavlink2.MAVLink_local_position_ned_message(ms, y, x, -z, vy, vx, -vz)),
-        _pack(
+        pack_frame(mav, mavlink2.MAVLink_attitude_message(ms, roll, pitch, yaw, p, -q, -r)),
+        pack_frame(mav, mavlink2.MAVLink_local_position_ned_message(ms, y, x, -z, vy, vx, -vz)),
+        pack_frame(
             mav,
             mavlink2.MAVLink_global_position_int_message(
                 ms,
@@ -368,7 +369,7 @@ def encode_telemetry(
 def encode_timesync(mav: mavlink2.MAVLink, tc1: int, ts1: int) -> bytes:
     """TIMESYNC (#111): a request (tc1 = 0, ts1 = the sender's clock, ns) or its answer
     (tc1 = the answering side's clock, ns, never 0; ts1 echoed)."""
-    return _pack(mav, mavlink2.MAVLink_timesync_message(tc1, ts1))
+    return pack_frame(mav, mavlink2.MAVLink_timesync_message(tc1, ts1))
 
 
 #: What SYS_STATUS says the vehicle has (present, enabled and healthy): the plant's truth
@@ -400,9 +401,9 @@ def encode_link_status(
         SENSORS, SENSORS, health, 0, 0xFFFF, -1, -1, drop, min(lost, 0xFFFF), 0, 0, 0, 0
     )
     return (
-        _pack(mav, status),
-        _pack(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_loss", loss)),
-        _pack(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_age", age_p99_ms)),
+        pack_frame(mav, status),
+        pack_frame(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_loss", loss)),
+        pack_frame(mav, mavlink2.MAVLink_named_value_float_message(ms, b"link_age", age_p99_ms)),
     )
 
 

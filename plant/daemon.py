@@ -387,8 +387,7 @@ class PlantDaemon:
         self.reanchored = 0
         self._next_heartbeat = 0.0
         self._started = time.perf_counter()
-        links = [v.link for v in vehicles]
-        self._by_fd = {link.fileno(): v for link, v in zip(links, vehicles, strict=True)}
+        self._by_fd = {v.link.fileno(): v for v in vehicles}
 
     @property
     def t(self) -> float:

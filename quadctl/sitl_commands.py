@@ -140,18 +140,16 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
 
 
 def vehicle_name(args) -> str:
-    """--vehicle, or uav<1 + instance> (the system id's number)."""
-    return args.vehicle or f"uav{1 + getattr(args, 'instance', 0)}"
-
-
-def _vehicle_name(text: str) -> str:
+    """--vehicle, or uav<1 + instance> (the system id's number); a name that cannot be a
+    key is a usage error."""
     from bridge.schemas import keys
 
+    name = args.vehicle or f"uav{1 + getattr(args, 'instance', 0)}"
     try:
-        keys(text)
+        keys(name)
     except ValueError as exc:
         raise UsageError(f"--vehicle: {exc}") from None
-    return text
+    return name
 
 
 def zenoh_endpoint(args) -> str:
@@ -262,11 +260,13 @@ def cmd_plant(args) -> int:
     count = args.vehicles
     starts = _starts(args, count)
     fleet = count > 1
+    if args.rt_priority is not None:
+        _check_real_time_priority(settings)
+    spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
     links = []
     try:
         for i in range(count):
             url = fleet_url(settings.listen, i)
-            spin = 0.0 if settings.realtime else LOCKSTEP_SPIN_S
             signing = _signing(args.signing_key)
             links.append(Link(url, RECV_TIMEOUT_S, settings.system + i, spin=spin, signing=signing))
     except (LinkError, ValueError) as exc:
@@ -278,12 +278,12 @@ def cmd_plant(args) -> int:
         for i, link in enumerate(links)
     ]
     if args.rt_priority is not None:
-        _real_time_priority(args.rt_priority, settings)
+        _real_time_priority(args.rt_priority)
     return PlantDaemon(vehicles, settings).run()
 
 
-def _real_time_priority(priority: int, settings) -> None:
-    """SCHED_FIFO at `priority` for this process (the plant's loop), or say why not."""
+def _check_real_time_priority(settings) -> None:
+    """--rt-priority only where SCHED_FIFO cannot take a whole core."""
     if not settings.realtime:
         raise UsageError("--rt-priority is for --realtime")
     if settings.spin > 0.5 / (settings.rate * settings.speed_factor):
@@ -291,6 +291,10 @@ def _real_time_priority(priority: int, settings) -> None:
             f"--rt-priority with --spin-ms {settings.spin * 1e3:g}: a real-time busy-wait of "
             "more than half the period starves the rest of its core; give --spin-ms 0.3"
         )
+
+
+def _real_time_priority(priority: int) -> None:
+    """SCHED_FIFO at `priority` for this process (the plant's loop), or say why not."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority, 99)))
     except (OSError, AttributeError) as exc:
@@ -450,7 +454,7 @@ def cmd_controller(args) -> int:
         speed_factor=_speed_factor(args),
         home=_home(args),
         system=1 + args.instance,
-        vehicle_name=_vehicle_name(vehicle_name(args)),
+        vehicle_name=vehicle_name(args),
         estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
         on_ground=args.on_ground,
@@ -477,13 +481,13 @@ def cmd_controller(args) -> int:
     session = None
     try:
         if not args.no_zenoh:
-            connect = getattr(args, "zenoh_connect", None)
+            connect = args.zenoh_connect
             endpoint = None if args.zenoh_config or connect else zenoh_endpoint(args)
             config = make_config(args.zenoh_config, listen=endpoint, connect=connect)
             session = open_session(config)
             where = args.zenoh_config or endpoint or f"a router at {connect}"
             print(
-                f"controller: zenoh on {where}, keys quadctl/{vehicle_name(args)}/*",
+                f"controller: zenoh on {where}, keys quadctl/{settings.vehicle_name}/*",
                 file=sys.stderr,
                 flush=True,
             )
@@ -657,7 +661,7 @@ def cmd_up(args) -> int:
     from quadctl.up import fly_up
 
     _speed_factor(args)
-    _vehicle_name(vehicle_name(args))
+    vehicle_name(args)
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
     _check_secure(args)
     from quadctl.up import signing_key

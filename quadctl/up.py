@@ -254,6 +254,11 @@ def _router_endpoint(config_file: Path) -> tuple[str, int]:
     from bridge.zenoh_link import make_config
 
     endpoint = json.loads(make_config(str(config_file)).get_json("listen/endpoints"))[0]
+    return _host_port(endpoint)
+
+
+def _host_port(endpoint: str) -> tuple[str, int]:
+    """Host and port of a zenoh endpoint PROTOCOL/HOST:PORT."""
     host, _, port = endpoint.split("/", 1)[1].rpartition(":")
     return host.strip("[]"), int(port)
 
@@ -268,14 +273,7 @@ def _start_router(secure: str) -> subprocess.Popen:
         [sys.executable, "-m", "quadctl", "router", "--zenoh-config", str(config)],
         stdin=subprocess.DEVNULL,
     )
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while _port_free(port, host, socket.SOCK_STREAM):
-        if router.poll() is not None:
-            raise UsageError(f"the router exited with status {router.returncode}")
-        if time.monotonic() > deadline:
-            router.kill()
-            raise UsageError(f"the router did not listen on {host}:{port} in {START_TIMEOUT_S:g} s")
-        time.sleep(0.02)
+    _wait_listening(host, port, router, f"{host}:{port}")
     print(
         f"up: secured: signed MAVLink, zenoh over TLS; send commands with "
         f"--zenoh-config {Path(secure) / 'sender.json5'}",
@@ -286,16 +284,17 @@ def _start_router(secure: str) -> subprocess.Popen:
 
 def _start_plain_router(endpoint: str) -> subprocess.Popen:
     """A fleet's meeting point: `quadctl router` on `endpoint`, once it accepts connections."""
-    host, _, port = endpoint.split("/", 1)[1].rpartition(":")
+    host, port = _host_port(endpoint)
     router = subprocess.Popen(
         [sys.executable, "-m", "quadctl", "router", "--listen", endpoint],
         stdin=subprocess.DEVNULL,
     )
-    _wait_listening(host.strip("[]"), int(port), router, endpoint)
+    _wait_listening(host, port, router, endpoint)
     return router
 
 
 def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -> None:
+    """Until `router` accepts connections on host:port (`what`, in errors), or fail."""
     deadline = time.monotonic() + START_TIMEOUT_S
     while _port_free(port, host, socket.SOCK_STREAM):
         if router.poll() is not None:
@@ -306,16 +305,19 @@ def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -
         time.sleep(0.02)
 
 
-def _relay(stream, summary: list[str]) -> None:
-    """Pass a child's stderr through, keeping its `summary` line (in the background)."""
+def _relay(stream, summary: list[str]) -> threading.Thread:
+    """Pass the plant's stderr through, keeping its summary line (in the background, until
+    the stream ends: join the thread returned)."""
 
     def run() -> None:
         for line in stream:
             sys.stderr.write(line)
-            if " summary " in line and line.startswith("plant: summary"):
+            if line.startswith("plant: summary "):
                 summary.append(line.strip())
 
-    threading.Thread(target=run, daemon=True).start()
+    relay = threading.Thread(target=run, daemon=True)
+    relay.start()
+    return relay
 
 
 def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted) -> int:
@@ -332,7 +334,6 @@ def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted
         if metrics is not None:
             draw_report(out / name)
         vehicles.append({"name": name, **(metrics or {"error": "no metrics"})})
-    time.sleep(0.2)  # the relay thread's last line
     plant = {}
     if plant_summary:
         plant = dict(kv.split("=", 1) for kv in plant_summary[-1].split(" summary ", 1)[1].split())
@@ -367,17 +368,18 @@ def fly_up(args) -> int:
     """Run the flight of `args` (see `quadctl up --help`); the exit status."""
     out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
-    fleet = getattr(args, "vehicles", 1) > 1
+    fleet = args.vehicles > 1
     port = free_ports(PLANT_PORT, args.vehicles) if fleet else free_port(PLANT_PORT)
     router = None
+    relay = None
     if fleet:
         from bridge.zenoh_link import DEFAULT_PORT
 
-        tcp = (
-            args.zenoh_endpoint
+        router = (
+            args.zenoh_connect
+            or args.zenoh_endpoint
             or f"tcp/127.0.0.1:{free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)}"
         )
-        router = args.zenoh_connect or tcp
         plant_cmd, controller_cmds = _fleet_commands(args, port, out, router)
     else:
         plant_cmd, controller_cmd = _commands(args, port, out)
@@ -396,7 +398,7 @@ def fly_up(args) -> int:
         )
         procs.append(plant)
         if fleet:
-            _relay(plant.stderr, plant_summary)
+            relay = _relay(plant.stderr, plant_summary)
         _wait_bound(port, plant)
         if args.secure:
             procs.append(_start_router(args.secure))
@@ -438,6 +440,8 @@ def fly_up(args) -> int:
             signal.signal(signal.SIGTERM, previous)
     statuses = [p.returncode for p in procs]
     outputs = [c.stdout.read() if c.stdout else "" for c in controllers]
+    if relay is not None:
+        relay.join(2.0)  # the plant has exited: its summary is the stream's last line
     if fleet:
         return _fleet_report(args, out, outputs, plant_summary, statuses, interrupted)
     stdout = outputs[0] if outputs else ""

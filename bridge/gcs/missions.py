@@ -217,4 +217,4 @@ class MissionServer:
         return telemetry.statustext(self.mav, text, "warning")
 
     def _pack(self, msg) -> bytes:
-        return wire._pack(self.mav, msg)
+        return wire.pack_frame(self.mav, msg)

@@ -134,7 +134,7 @@ class GcsServer:
         if cmd == m2.MAV_CMD_NAV_TAKEOFF:
             height = msg.z if is_int else msg.param7
             if is_int and msg.frame in (m2.MAV_FRAME_GLOBAL, m2.MAV_FRAME_GLOBAL_INT):
-                height -= self.home.alt_m + (c.home or (0.0, 0.0, 0.0))[2]
+                height -= self.home.alt_m + _home_enu(fc)[2]
             ok = math.isfinite(height) and height > 0.0
             return self._verdict(fc.request(c.takeoff(height if ok else None), "takeoff"))
         if cmd == m2.MAV_CMD_NAV_LAND:
@@ -196,7 +196,7 @@ class GcsServer:
         else:
             lat, lon, alt, relative = msg.param5, msg.param6, msg.param7, False
             no_place = not (math.isfinite(lat) and math.isfinite(lon))
-        home_alt = self.home.alt_m + (c.home or (0.0, 0.0, 0.0))[2]
+        home_alt = self.home.alt_m + _home_enu(fc)[2]
         if math.isfinite(alt):
             alt = alt + home_alt if relative else alt
         else:
@@ -217,7 +217,7 @@ class GcsServer:
         return DENIED, self._say(reason)
 
     def _accept_mission(self, fc, raws) -> MissionError | None:
-        home_enu = fc.commander.home or (0.0, 0.0, 0.0)
+        home_enu = _home_enu(fc)
         try:
             items = tuple(to_item(r, self.home, home_enu, self.volume) for r in raws)
         except MissionError as exc:
@@ -231,7 +231,7 @@ class GcsServer:
         msg = m2.MAVLink_param_value_message(
             name, p.get(fc), m2.MAV_PARAM_TYPE_REAL32, len(PARAMETERS), index
         )
-        return wire._pack(self.mav, msg)
+        return wire.pack_frame(self.mav, msg)
 
     def _param_set(self, fc, msg) -> list[bytes]:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -246,7 +246,7 @@ class GcsServer:
     def _offboard_setpoint(self, fc, msg, t: float) -> list[bytes]:
         if fc.reference is None:
             return []
-        home_enu = fc.commander.home or (0.0, 0.0, 0.0)
+        home_enu = _home_enu(fc)
         try:
             sp = offboard.setpoint(
                 msg, fc.reference.position, fc.reference.yaw, self.home, home_enu, self.volume
@@ -316,6 +316,11 @@ class GcsServer:
 
     def _say(self, text: str) -> list[bytes]:
         return telemetry.statustext(self.mav, text, "warning")
+
+
+def _home_enu(fc):
+    """The vehicle's home in the world frame (where it first stood; the origin before)."""
+    return fc.commander.home or (0.0, 0.0, 0.0)
 
 
 def _same(a: tuple, b: tuple) -> bool:

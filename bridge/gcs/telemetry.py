@@ -38,10 +38,6 @@ SEVERITY = {"info": m2.MAV_SEVERITY_INFO, "warning": m2.MAV_SEVERITY_WARNING}
 STATUSTEXT_LEN = 50
 
 
-def _pack(mav, msg) -> bytes:
-    return wire._pack(mav, msg)
-
-
 def heartbeat(mav, custom_mode: int, armed: bool, status: int) -> bytes:
     base = m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if armed:
@@ -49,11 +45,11 @@ def heartbeat(mav, custom_mode: int, armed: bool, status: int) -> bytes:
     msg = m2.MAVLink_heartbeat_message(
         m2.MAV_TYPE_QUADROTOR, m2.MAV_AUTOPILOT_GENERIC, base, custom_mode, status, 3
     )
-    return _pack(mav, msg)
+    return wire.pack_frame(mav, msg)
 
 
 def extended_sys_state(mav, landed: str) -> bytes:
-    return _pack(
+    return wire.pack_frame(
         mav,
         m2.MAVLink_extended_sys_state_message(m2.MAV_VTOL_STATE_UNDEFINED, LANDED_STATES[landed]),
     )
@@ -62,7 +58,7 @@ def extended_sys_state(mav, landed: str) -> bytes:
 def home_position(mav, ltp: LocalTangentPlane, home) -> bytes:
     """HOME_POSITION of the ENU point `home` (world frame of SPEC §1)."""
     lat, lon, alt = ltp.to_geodetic(*home)
-    return _pack(
+    return wire.pack_frame(
         mav,
         m2.MAVLink_home_position_message(
             deg_to_degE7(lat),
@@ -84,7 +80,7 @@ def gps_raw_int(mav, ltp: LocalTangentPlane, s: VehicleState) -> bytes:
     vx, vy = s.velocity[0], s.velocity[1]
     speed = math.hypot(vx, vy)
     cog = rad_to_cdeg(math.atan2(vx, vy)) if speed > 0.1 else 0xFFFF
-    return _pack(
+    return wire.pack_frame(
         mav,
         m2.MAVLink_gps_raw_int_message(
             int(s.t * 1e6),
@@ -102,11 +98,11 @@ def gps_raw_int(mav, ltp: LocalTangentPlane, s: VehicleState) -> bytes:
 
 
 def mission_current(mav, seq: int, total: int) -> bytes:
-    return _pack(mav, m2.MAVLink_mission_current_message(seq, total, 0, 0))
+    return wire.pack_frame(mav, m2.MAVLink_mission_current_message(seq, total, 0, 0))
 
 
 def mission_item_reached(mav, seq: int) -> bytes:
-    return _pack(mav, m2.MAVLink_mission_item_reached_message(seq))
+    return wire.pack_frame(mav, m2.MAVLink_mission_item_reached_message(seq))
 
 
 def statustext(mav, text: str, severity: str = "info") -> list[bytes]:
@@ -115,13 +111,13 @@ def statustext(mav, text: str, severity: str = "info") -> list[bytes]:
     chunks = [data[i : i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)] or [b""]
     ident = (hash(text) & 0x7FFF) + 1 if len(chunks) > 1 else 0
     return [
-        _pack(mav, m2.MAVLink_statustext_message(SEVERITY[severity], chunk, ident, k))
+        wire.pack_frame(mav, m2.MAVLink_statustext_message(SEVERITY[severity], chunk, ident, k))
         for k, chunk in enumerate(chunks)
     ]
 
 
 def autopilot_version(mav, system: int) -> bytes:
-    return _pack(
+    return wire.pack_frame(
         mav,
         m2.MAVLink_autopilot_version_message(
             CAPABILITIES, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, system
@@ -130,4 +126,4 @@ def autopilot_version(mav, system: int) -> bytes:
 
 
 def command_ack(mav, command: int, result: int, target: tuple[int, int]) -> bytes:
-    return _pack(mav, m2.MAVLink_command_ack_message(command, result, 0, 0, *target))
+    return wire.pack_frame(mav, m2.MAVLink_command_ack_message(command, result, 0, 0, *target))

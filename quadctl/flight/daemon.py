@@ -117,6 +117,7 @@ class ControllerDaemon:
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
         self.realtime = not settings.lockstep
         self.params = params or ParameterStore()
+        self.monitor: SeparationMonitor | None = None  # with zenoh: the fleet around
         self.fc = self._new_flight(vehicle, gains)
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
@@ -165,7 +166,6 @@ class ControllerDaemon:
         self._next_link_status = 0.0
         self._next_gcs_poll = 0.0
         self._next_plan_pub = 0.0
-        self.monitor: SeparationMonitor | None = None  # with zenoh: the fleet around
         self._link_degraded = False
         self._next_timesync = 0.0
         self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
@@ -188,7 +188,7 @@ class ControllerDaemon:
             vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator, cfg.on_ground
         )
         self.params.apply(fc)
-        monitor = getattr(self, "monitor", None)
+        monitor = self.monitor
         fc.plan_check = monitor.conflict_error if monitor is not None else None
         return fc
 
