@@ -1,21 +1,26 @@
 """Fleets (issue 10): how many vehicles this machine flies, real time and lockstep.
 
-    python bench/bench_fleet.py [--realtime 2,3,4,5] [--lockstep 1,3,5] [--seconds 10]
+    python bench/bench_fleet.py [--realtime 2,3,4,5] [--lockstep 1,5,20] [--seconds 10]
+                                [--processes one|each] [--no-floor]
 
-Each run is `quadctl up --vehicles N --json` (one plant for the fleet, a controller
-process per vehicle, the helix from each vehicle's grid point). Real time: the plant's
-missed deadlines and period jitter p99, and every vehicle's RMS error after 5 s by the
-plant's truth (the worst vehicle, worst axis). Lockstep: the fleet's simulated seconds per
-wall-clock second.
+First the CPU one vehicle costs per control period on each side (the real code, piece by
+piece, in one process) and the vehicles one core could carry. Then each run is `quadctl up
+--vehicles N --json` (one plant for the fleet, the controllers in one process or, with
+`--processes each`, a process per vehicle; the helix from each vehicle's grid point).
+Real time: the plant's missed deadlines and period jitter p99, and every vehicle's RMS
+error after 5 s by the plant's truth (the worst vehicle, worst axis). Lockstep: the fleet's
+simulated seconds per wall-clock second.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import socket
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,14 +30,14 @@ from quadctl.record import load
 CLI = [sys.executable, "-m", "quadctl"]
 
 
-def fly(n: int, seconds: float, realtime: bool) -> tuple[dict, float]:
+def fly(n: int, seconds: float, realtime: bool, processes: str = "one") -> tuple[dict, float]:
     """The report of one fleet flight and its worst RMS after 5 s (m)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "fleet"
         mode = ["--realtime"] if realtime else []
         done = subprocess.run(
             [*CLI, "up", "--vehicles", str(n), *mode, "--duration", repr(seconds), "--gcs",
-             "none", "--json", "--out", str(out)],
+             "none", "--json", "--out", str(out), "--controller-processes", processes],
             capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         if done.returncode != 0:
@@ -49,6 +54,128 @@ def fly(n: int, seconds: float, realtime: bool) -> tuple[dict, float]:
         return report, worst
 
 
+def _per_call(fn, calls: int) -> float:
+    """Median over 5 rounds of the wall time per call of fn(), µs."""
+    rounds = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        rounds.append((time.perf_counter() - start) / calls * 1e6)
+    return float(np.median(rounds))
+
+
+def _closed_loop_states(vehicle, gains, count: int) -> list:
+    """`count` (state, specific force) of the helix flown in closed loop from its start,
+    so the flight computer is timed on what it meets in flight (not saturated, on path)."""
+    from plant.daemon import specific_force
+    from plant.dynamics import Quadrotor
+    from quadctl.flight.computer import FlightComputer
+
+    dt = 1.0 / gains.control_rate
+    plant = Quadrotor(vehicle, dt, 1)
+    fc = FlightComputer(vehicle, gains, "helix", lockstep=False)
+    out = []
+    for _ in range(count):
+        state, force = plant.state(), specific_force(plant)
+        out.append((state, force))
+        fc.measure(state, force)
+        plant.step(fc.command(state.t).omega)
+    return out
+
+
+def floor(calls: int = 3000) -> None:
+    """The CPU one vehicle costs each control period on each side, measured piece by piece
+    in one process with the real code (its own UDP socket pair on loopback, the real
+    codec, flight computer and model), and the vehicles one core could carry at 500 Hz."""
+    from bridge import mavlink as wire
+    from bridge.frames import DEFAULT_HOME, LocalTangentPlane
+    from plant.daemon import specific_force
+    from plant.disturbances import for_scenario
+    from plant.dynamics import Quadrotor
+    from quadctl.flight.computer import FlightComputer
+    from quadctl.params import load_gains, load_vehicle
+
+    vehicle, gains = load_vehicle(), load_gains()
+    dt = 1.0 / gains.control_rate
+    ltp = LocalTangentPlane(DEFAULT_HOME)
+    a, b = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (a, b):
+        s.bind(("127.0.0.1", 0))
+    to_b = b.getsockname()
+    plant = Quadrotor(vehicle, dt, 1)
+    x = [0.0] * len(plant.x)
+    x[8] = 1.0
+    plant.reset(x)
+    disturbance = for_scenario(3, dt, 0)
+    mav = wire.new_mavlink(1, 1)
+    decoder = wire.Decoder(wire.new_mavlink(1, 1), True)
+    state_frame = wire.encode_hil_state(mav, ltp, plant.state(), specific_force(plant))
+    omega = (400.0, 400.0, 400.0, 400.0)
+    command_frame = wire.encode_actuator_controls(mav, 0, omega, 1000.0, True, False)
+    flown = _closed_loop_states(vehicle, gains, calls)
+    replay = {"fc": None, "k": 0}
+
+    def fly():  # one period: its state measured, the command a period ahead predicted
+        k = replay["k"] % len(flown)
+        if k == 0:
+            replay["fc"] = FlightComputer(vehicle, gains, "helix", lockstep=False)
+        replay["k"] += 1
+        state, force = flown[k]
+        replay["fc"].measure(state, force)
+        replay["fc"].command(state.t + dt)
+
+    def udp(frame):
+        def go():
+            a.sendto(frame, to_b)
+            b.recvfrom(512)
+
+        return go
+
+    def decode_state():
+        for _kind, v, _frame in decoder.feed(state_frame):
+            wire.state_from_hil_state(v, ltp)
+
+    def decode_command():
+        decoder.feed(command_frame)
+
+    def simulate():
+        plant.step(omega, *disturbance.sample())
+
+    def encode_state():
+        wire.encode_hil_state(mav, ltp, plant.state(), specific_force(plant))
+
+    def encode_command():
+        wire.encode_actuator_controls(mav, 0, omega, 1000.0, True, False)
+
+    parts = {
+        "controller": {
+            "UDP state in (sendto + recvfrom)": udp(state_frame),
+            "decode HIL_STATE": decode_state,
+            "flight computer (measure + command, 1 period predicted)": fly,
+            "encode HIL_ACTUATOR_CONTROLS": encode_command,
+        },
+        "plant": {
+            "UDP command in (sendto + recvfrom)": udp(command_frame),
+            "decode HIL_ACTUATOR_CONTROLS": decode_command,
+            "model step (RK4, scenario III disturbance)": simulate,
+            "encode HIL_STATE": encode_state,
+        },
+    }
+    period_us = dt * 1e6
+    print(f"per vehicle and control period ({period_us:g} µs), one process, median of 5 rounds")
+    for side, pieces in parts.items():
+        total = 0.0
+        for what, fn in pieces.items():
+            us = _per_call(fn, calls)
+            total += us
+            print(f"  {side:10s} {what:58s} {us:7.1f} µs")
+        print(f"  {side:10s} {'total':58s} {total:7.1f} µs -> one core carries "
+              f"{period_us / total:.1f} vehicles at 100 %")  # fmt: skip
+    a.close()
+    b.close()
+
+
 def counts(text: str) -> list[int]:
     return [int(v) for v in text.split(",") if v]
 
@@ -56,25 +183,35 @@ def counts(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--realtime", type=counts, default=[2, 3, 4, 5])
-    parser.add_argument("--lockstep", type=counts, default=[1, 3, 5])
+    parser.add_argument("--lockstep", type=counts, default=[1, 5, 20])
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument(
+        "--processes", choices=("one", "each"), default="one",
+        help="the fleet's controllers: one process (up's default) or a process each",
+    )  # fmt: skip
+    parser.add_argument("--no-floor", action="store_true", help="skip the per-vehicle costs")
     args = parser.parse_args()
-    print(f"real time, {args.seconds:g} s helix per vehicle, 500 Hz")
+    if not args.no_floor:
+        floor()
+    print(f"real time, {args.seconds:g} s helix per vehicle, 500 Hz, controllers: "
+          f"{'one process' if args.processes == 'one' else 'a process each'}")  # fmt: skip
     for n in args.realtime:
-        report, worst = fly(n, args.seconds, True)
+        report, worst = fly(n, args.seconds, True, args.processes)
         plant = report["plant"]
         if n == 1:
             raise SystemExit("bench_fleet: real time from N = 2 (one vehicle: bench_sitl.py)")
         steps = int(plant["steps"])
         missed = int(plant.get("missed_deadlines", 0))
+        commanded = int(plant.get("commands", 0)) / (n * steps)
         print(
             f"  N = {n:2d}: missed {missed}/{steps} ({100 * missed / steps:.2f} %), "
+            f"periods commanded {100 * commanded:.0f} %, "
             f"jitter p99 {float(plant.get('jitter_p99_us', 0)) / 1e3:.2f} ms, "
             f"worst RMS after 5 s {worst * 1e3:.2f} mm"
         )
     print("lockstep")
     for n in args.lockstep:
-        report, worst = fly(n, args.seconds, False)
+        report, worst = fly(n, args.seconds, False, args.processes)
         wall = float(report["plant"]["wall_s"])
         print(
             f"  N = {n:2d}: {args.seconds / wall:.2f} simulated s per wall s "

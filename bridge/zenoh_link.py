@@ -97,6 +97,47 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
 OnCommand = Callable[[str, object, Callable[[bool, str | None], None]], None]
 
 
+class FleetWatch:
+    """The fleet's states and plans (quadctl/*/state, /plan), each decoded once and given
+    to every monitor (a `SeparationMonitor` per vehicle of this process; each skips its
+    own vehicle)."""
+
+    def __init__(self, session: zenoh.Session, monitors: list):
+        self.monitors = monitors
+        self.bad_payloads = 0
+        self._entities = [
+            session.declare_subscriber(schemas.FLEET_STATES, self._on_state),
+            session.declare_subscriber(schemas.FLEET_PLANS, self._on_plan),
+        ]
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            position = schemas.decode_state(sample.payload.to_bytes())["position"]
+        except SchemaError:
+            self.bad_payloads += 1
+            return
+        if None not in position:
+            name = schemas.vehicle_of(str(sample.key_expr))
+            for monitor in self.monitors:
+                monitor.observe(name, position)
+
+    def _on_plan(self, sample: zenoh.Sample) -> None:
+        try:
+            plan = schemas.decode_plan(sample.payload.to_bytes())
+        except SchemaError:
+            self.bad_payloads += 1
+            return
+        name = schemas.vehicle_of(str(sample.key_expr))
+        for monitor in self.monitors:
+            monitor.plan(name, plan)
+
+    def close(self) -> None:
+        for entity in self._entities:
+            with contextlib.suppress(Exception):  # already gone with the session
+                entity.undeclare()
+        self._entities.clear()
+
+
 class ControllerLink:
     """Controller endpoints: command subscribers and queryables, state and status
     publishers, and the liveliness token `quadctl/<v>/alive`.
@@ -134,39 +175,6 @@ class ControllerLink:
             )
         self._token = session.liveliness().declare_token(keys.alive)
         self._plan = session.declare_publisher(keys.plan)
-        self.monitor = None  # a SeparationMonitor: the fleet's states and plans go to it
-        self.bad_fleet_payloads = 0
-
-    def watch_fleet(self, monitor) -> None:
-        """Feed `monitor` every other vehicle's state and plan (quadctl/*/state, /plan)."""
-        self.monitor = monitor
-        self._entities.append(
-            self.session.declare_subscriber(schemas.FLEET_STATES, self._on_fleet_state)
-        )
-        self._entities.append(
-            self.session.declare_subscriber(schemas.FLEET_PLANS, self._on_fleet_plan)
-        )
-
-    def _on_fleet_state(self, sample: zenoh.Sample) -> None:
-        name = schemas.vehicle_of(str(sample.key_expr))
-        if name == self.keys.vehicle:
-            return
-        try:
-            position = schemas.decode_state(sample.payload.to_bytes())["position"]
-        except SchemaError:
-            self.bad_fleet_payloads += 1
-            return
-        if None not in position:
-            self.monitor.observe(name, position)
-
-    def _on_fleet_plan(self, sample: zenoh.Sample) -> None:
-        name = schemas.vehicle_of(str(sample.key_expr))
-        if name == self.keys.vehicle:
-            return
-        try:
-            self.monitor.plan(name, schemas.decode_plan(sample.payload.to_bytes()))
-        except SchemaError:
-            self.bad_fleet_payloads += 1
 
     def publish_plan(self, samples) -> None:
         with contextlib.suppress(zenoh.ZError):

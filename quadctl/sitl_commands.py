@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
 import os
 import signal
@@ -435,81 +436,150 @@ def _add_plant(sub) -> None:
 
 
 def cmd_controller(args) -> int:
-    from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError, TlogWriter
-    from quadctl.fleet.separation import DEFAULT_THRESHOLD_M
-    from quadctl.flight.daemon import RECV_TIMEOUT_S, ControllerDaemon, ControllerSettings
+    from bridge.link import LinkError
+    from quadctl.flight.daemon import ControllerDaemon, run_fleet
 
     _check_on_ground(args)
+    names = _fleet_names(args)
     vehicle, gains = load_flight_params(args)
     if args.rate is not None:
         gains = dataclasses.replace(gains, control_rate=args.rate)
-    from bridge.schemas import DEFAULT_VOLUME
-    from bridge.zenoh_link import ZenohConfigError, make_config, open_session
-    from quadctl.flight.computer import EstimatorSettings
+    params = _parameter_store(args.params)
+    links = []
+    try:
+        opened = [_open_vehicle_links(args, i, name, links) for i, name in enumerate(names)]
+    except LinkError as exc:
+        for link in links:
+            link.close()
+        raise UsageError(str(exc)) from None
+    session = _controller_session(args, names, links)
+    fleet = len(names) > 1
+    progress = progress_printer("controller") if args.duration else None
+    daemons = []
+    try:
+        for i, (name, (plant, gcs, tlog)) in enumerate(zip(names, opened, strict=True)):
+            daemons.append(
+                ControllerDaemon(
+                    vehicle,
+                    gains,
+                    _controller_settings(args, i, name),
+                    plant,
+                    gcs,
+                    tlog,
+                    progress if i == 0 else None,
+                    session,
+                    params,
+                    tag=f"controller {name}" if fleet else "controller",
+                )
+            )
+        try:
+            status = run_fleet(daemons, session) if fleet else daemons[0].run()
+        finally:
+            _finish_controllers(daemons, names, args, gains)
+    finally:
+        if session is not None:
+            session.close()
+    return status
 
-    settings = ControllerSettings(
+
+def _fleet_names(args) -> list[str]:
+    """The vehicles of this process: --vehicle (one), or uav<1 + instance + i> for i <
+    --vehicles; the options that name one vehicle's file or port are refused for several."""
+    n = args.vehicles
+    if n == 1:
+        return [vehicle_name(args)]
+    if args.vehicle:
+        raise UsageError(
+            "--vehicle names one vehicle; --vehicles N names them uav<1 + instance + i>"
+        )
+    if args.tlog and "{vehicle}" not in args.tlog:
+        raise UsageError("--tlog with --vehicles N: give a name with {vehicle} in it, e.g. "
+                         "runs/{vehicle}/flight.tlog")  # fmt: skip
+    if args.gcs.startswith(("udpin:", "udp:", "tcpin:")):
+        raise UsageError("--gcs with --vehicles N must be a destination (udpout:, tcp:): "
+                         "every vehicle sends to it under its own system id")  # fmt: skip
+    return [f"uav{1 + args.instance + i}" for i in range(n)]
+
+
+def _plant_url(args, i: int) -> str:
+    """Vehicle i's plant link: --plant (its port + i for the i-th vehicle), or
+    udpout:127.0.0.1:4560 + instance + i."""
+    if args.plant is None:
+        return f"udpout:127.0.0.1:{PLANT_PORT + args.instance + i}"
+    if i == 0:
+        return args.plant
+    head, _, port = args.plant.rpartition(":")
+    if not port.isdigit():
+        raise UsageError(f"--plant {args.plant}: with --vehicles N give SCHEME:HOST:PORT "
+                         "(vehicle i on PORT + i)")  # fmt: skip
+    return f"{head}:{int(port) + i}"
+
+
+def _open_vehicle_links(args, i: int, name: str, links: list) -> tuple:
+    """Vehicle i's plant and GCS links and its tlog (each link opened is added to `links`)."""
+    from bridge.link import LOCKSTEP_SPIN_S, Link, TlogWriter
+    from quadctl.flight.daemon import RECV_TIMEOUT_S
+
+    system = 1 + args.instance + i
+    spin = 0.0 if args.realtime or args.vehicles > 1 else LOCKSTEP_SPIN_S
+    plant = Link(
+        _plant_url(args, i), RECV_TIMEOUT_S, system, spin=spin, signing=_signing(args.signing_key)
+    )
+    links.append(plant)
+    gcs = None
+    if args.gcs != "none":
+        gcs_signing = _signing(args.gcs_signing_key or args.signing_key)
+        gcs = Link(args.gcs, RECV_TIMEOUT_S, system, signing=gcs_signing)
+        links.append(gcs)
+    tlog = None
+    if args.tlog:
+        path = Path(args.tlog.replace("{vehicle}", name))
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tlog = TlogWriter(str(path))
+        links.append(tlog)
+    return plant, gcs, tlog
+
+
+def _controller_settings(args, i: int, name: str):
+    from bridge.schemas import DEFAULT_VOLUME
+    from quadctl.fleet.separation import DEFAULT_THRESHOLD_M
+    from quadctl.flight.computer import EstimatorSettings
+    from quadctl.flight.daemon import ControllerSettings
+
+    return ControllerSettings(
         trajectory=args.trajectory,
         duration=args.duration,
         lockstep=not args.realtime,
         speed_factor=_speed_factor(args),
         home=_home(args),
-        system=1 + args.instance,
-        vehicle_name=vehicle_name(args),
+        system=1 + args.instance + i,
+        vehicle_name=name,
         estimator=EstimatorSettings(args.estimator, args.estimator_time_constant),
         volume=args.flight_volume or DEFAULT_VOLUME,
         on_ground=args.on_ground,
         separation=args.separation or DEFAULT_THRESHOLD_M,
     )
-    params = _parameter_store(args.params)
-    plant_url = args.plant or f"udpout:127.0.0.1:{PLANT_PORT + args.instance}"
-    plant_signing = _signing(args.signing_key)
-    gcs_signing = _signing(args.gcs_signing_key or args.signing_key)
-    links = []
+
+
+def _controller_session(args, names: list[str], links: list):
+    """The zenoh session of every vehicle of this process (None with --no-zenoh); on a bad
+    configuration the links are closed and it is a usage error."""
+    from bridge.zenoh_link import ZenohConfigError, make_config, open_session
+
+    if args.no_zenoh:
+        return None
     try:
-        spin = LOCKSTEP_SPIN_S if settings.lockstep else 0.0
-        plant = Link(plant_url, RECV_TIMEOUT_S, settings.system, spin=spin, signing=plant_signing)
-        links.append(plant)
-        gcs = None
-        if args.gcs != "none":
-            gcs = Link(args.gcs, RECV_TIMEOUT_S, settings.system, signing=gcs_signing)
-            links.append(gcs)
-        tlog = TlogWriter(args.tlog) if args.tlog else None
-    except LinkError as exc:
-        for link in links:
-            link.close()
-        raise UsageError(str(exc)) from None
-    session = None
-    try:
-        if not args.no_zenoh:
-            connect = args.zenoh_connect
-            endpoint = None if args.zenoh_config or connect else zenoh_endpoint(args)
-            config = make_config(args.zenoh_config, listen=endpoint, connect=connect)
-            session = open_session(config)
-            where = args.zenoh_config or endpoint or f"a router at {connect}"
-            print(
-                f"controller: zenoh on {where}, keys quadctl/{settings.vehicle_name}/*",
-                file=sys.stderr,
-                flush=True,
-            )
+        connect = args.zenoh_connect
+        endpoint = None if args.zenoh_config or connect else zenoh_endpoint(args)
+        session = open_session(make_config(args.zenoh_config, listen=endpoint, connect=connect))
     except ZenohConfigError as exc:
         for link in links:
             link.close()
-        if tlog is not None:
-            tlog.close()
         raise UsageError(str(exc)) from None
-    progress = progress_printer("controller") if args.duration else None
-    try:
-        daemon = ControllerDaemon(
-            vehicle, gains, settings, plant, gcs, tlog, progress, session, params
-        )
-        try:
-            status = daemon.run()
-        finally:
-            _finish_controller(daemon, args, gains)
-    finally:
-        if session is not None:
-            session.close()
-    return status
+    where = args.zenoh_config or endpoint or f"a router at {connect}"
+    keys = f"quadctl/{names[0]}/*" if len(names) == 1 else f"quadctl/{{{','.join(names)}}}/*"
+    print(f"controller: zenoh on {where}, keys {keys}", file=sys.stderr, flush=True)
+    return session
 
 
 def _parameter_store(path: str | None):
@@ -542,27 +612,38 @@ def _add_ground_station(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _finish_controller(daemon, args, gains) -> None:
-    print(daemon.summary(), file=sys.stderr, flush=True)
-    if args.out and len(daemon.recorder):
-        daemon.recorder.save(
-            args.out,
-            scenario=args.scenario,
-            gains=args.gains,
-            dt=daemon.dt,
-            source="controller",
-        )
-        print(f"controller: record written to {args.out}", file=sys.stderr, flush=True)
-    metrics = daemon.metrics()
-    if metrics is None:
-        print("controller: fewer than two steps flown: no metrics", file=sys.stderr)
-        return
+def _finish_controllers(daemons, names: list[str], args, gains) -> None:
+    """Each vehicle's summary on stderr and record (--out DIR, or DIR/<vehicle>/ for
+    several); the metrics on stdout: one vehicle's as today, several as {"vehicles":
+    [{"name", ...}]} (--json) or a block per vehicle."""
+    fleet = len(daemons) > 1
+    report = []
+    for daemon, name in zip(daemons, names, strict=True):
+        print(daemon.summary(), file=sys.stderr, flush=True)
+        if args.out and len(daemon.recorder):
+            out = Path(args.out) / name if fleet else Path(args.out)
+            daemon.recorder.save(
+                str(out), scenario=args.scenario, gains=args.gains, dt=daemon.dt,
+                source="controller",
+            )  # fmt: skip
+            print(f"{daemon.tag}: record written to {out}", file=sys.stderr, flush=True)
+        metrics = daemon.metrics()
+        if metrics is None:
+            print(f"{daemon.tag}: fewer than two steps flown: no metrics", file=sys.stderr)
+        report.append((name, daemon, metrics))
     mode = "real time" if args.realtime else "lockstep"
-    header = (
-        f"{daemon.steps * daemon.dt:g} s over MAVLink ({mode}) at {gains.control_rate:g} Hz, "
-        f"trajectory {args.trajectory}, gains {args.gains}"
-    )
-    emit_metrics(metrics, args.json, header)
+    if fleet and args.json:
+        vehicles = [{"name": n, **(m or {"error": "no metrics"})} for n, _, m in report]
+        print(json.dumps({"vehicles": vehicles}), flush=True)
+        return
+    for name, daemon, metrics in report:
+        if metrics is None:
+            continue
+        header = (
+            f"{daemon.steps * daemon.dt:g} s over MAVLink ({mode}) at {gains.control_rate:g} Hz, "
+            f"trajectory {args.trajectory}, gains {args.gains}"
+        )
+        emit_metrics(metrics, args.json, f"{name}: {header}" if fleet else header)
 
 
 def _add_controller(sub) -> None:
@@ -585,6 +666,16 @@ def _add_controller(sub) -> None:
         default=0,
         metavar="N",
         help="vehicle N: plant port 4560 + N, system id 1 + N (default 0)",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="fly N vehicles from this one process (a fleet plant's): vehicle i on plant "
+        "port (--plant's, or 4560 + instance) + i, system id 1 + instance + i, zenoh keys "
+        "quadctl/uav<1 + instance + i>/, all on one zenoh session; --out DIR/<vehicle>/, "
+        "--tlog with {vehicle} in its name (default 1)",
     )
     p.add_argument(
         "--gcs",
@@ -725,6 +816,13 @@ def _add_up(sub) -> None:
         help="a fleet: one plant simulating N vehicles on a 3 m grid (seed + i each), a "
         "controller per vehicle (zenoh keys quadctl/uav<i+1>/, system id 1 + i), all "
         "meeting at one zenoh router; records and plots under OUT/uav<i+1>/ (default 1)",
+    )
+    p.add_argument(
+        "--controller-processes",
+        choices=("one", "each"),
+        default="one",
+        help="a fleet's controllers: all in one `controller --vehicles N` process (default: "
+        "it flies more vehicles in real time, see the README), or a process each",
     )
     add_gains(p)
     add_vehicle_file(p)

@@ -137,12 +137,21 @@ def _zenoh_options(args) -> list[str]:
 def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str], list[list[str]]]:
     """The plant of `--vehicles N` and a controller for each vehicle: vehicle i on plant
     port + i, system id 1 + i, zenoh keys quadctl/uav<i+1>/... through the router at
-    `router` (unless --zenoh-config names another), record and tlog under out/uav<i+1>/."""
+    `router` (unless --zenoh-config names another), record and tlog under out/uav<i+1>/;
+    with --controller-processes one, the controllers are one `controller --vehicles N`."""
     n = args.vehicles
     plant, first = _commands(args, port, out)
     plant += ["--vehicles", str(n)]
     if realtime(args):  # the controllers need the cores; the plant its deadlines
         plant += ["--spin-ms", repr(FLEET_SPIN_MS), "--rt-priority", str(FLEET_RT_PRIORITY)]
+    if args.controller_processes == "one":
+        cmd = list(first)
+        cmd[cmd.index("--tlog") + 1] = str(out / "{vehicle}" / TLOG_FILE)
+        if "--vehicle" in cmd:
+            k = cmd.index("--vehicle")
+            del cmd[k : k + 2]
+        _connect_to(cmd, router)
+        return plant, [[*cmd, "--vehicles", str(n)]]
     controllers = []
     for i in range(n):
         name = f"uav{i + 1}"
@@ -153,11 +162,16 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
         cmd[cmd.index("--out") + 1] = str(mine)
         cmd[cmd.index("--tlog") + 1] = str(mine / TLOG_FILE)
         cmd[cmd.index("--vehicle") + 1] = name
-        if "--zenoh-endpoint" in cmd:  # the fleet meets its senders at up's router
-            k = cmd.index("--zenoh-endpoint")
-            cmd[k : k + 2] = ["--zenoh-connect", router]
+        _connect_to(cmd, router)
         controllers.append([*cmd, "--instance", str(i)])
     return plant, controllers
+
+
+def _connect_to(cmd: list[str], router: str) -> None:
+    """A fleet meets its senders at up's router (unless --zenoh-config names another)."""
+    if "--zenoh-endpoint" in cmd:
+        k = cmd.index("--zenoh-endpoint")
+        cmd[k : k + 2] = ["--zenoh-connect", router]
 
 
 def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
@@ -327,9 +341,15 @@ def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted
     from quadctl.offline.report import draw_fleet, draw_report
 
     vehicles = []
-    for i, stdout in enumerate(outputs):
+    seen_by_vehicle = [json.loads(o) if o.strip() else None for o in outputs]
+    if len(outputs) == 1:  # one controller process: {"vehicles": [...]}
+        flown = (seen_by_vehicle[0] or {}).get("vehicles", [])
+        seen_by_vehicle = [None] * args.vehicles
+        for v in flown:
+            k = int(v["name"][3:]) - 1
+            seen_by_vehicle[k] = None if "error" in v else v
+    for i, seen in enumerate(seen_by_vehicle):
         name = f"uav{i + 1}"
-        seen = json.loads(stdout) if stdout.strip() else None
         metrics = _truth_metrics(out / name, seen) if seen is not None else None
         if metrics is not None:
             draw_report(out / name)

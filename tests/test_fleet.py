@@ -14,6 +14,7 @@ from sitl_harness import (
     CLI,
     Client,
     Daemon,
+    Listener,
     free_tcp_port,
     free_udp_port,
     start_controller,
@@ -76,21 +77,67 @@ def test_a_lockstep_fleet_of_three_flies_each_vehicle_as_it_flies_alone(daemons,
         assert np.abs(mine["position"][0] - starts[i]).max() < 1e-12  # it started there
 
 
-def test_a_realtime_fleet_of_three_stays_on_its_paths(tmp_path):
-    """Real time, three vehicles, 6 s: every vehicle's helix (from its own start) flown
-    within 1 cm RMS after 3 s, by the plant's truth (0.6 mm on a quiet machine, 5.8 mm
-    seen when busy: three controllers and the plant are at the edge of two cores, see
-    bench_fleet; five lose their vehicles)."""
+def test_one_controller_process_flies_the_fleet_as_a_process_each_does(tmp_path):
+    """The fleet's controllers in one process (`up`'s default: `controller --vehicles 2`)
+    and as a process each fly bit-identical truths (lockstep, scenario II); the one
+    process writes each vehicle's tlog and record under OUT/uav<i>/ and its GCS telemetry
+    reaches one 14550-style link under system ids 1 and 2."""
+    gcs = Listener()
+    truths = {}
+    try:
+        for processes in ("one", "each"):
+            out = tmp_path / processes
+            up = subprocess.run(
+                [*CLI, "up", "--vehicles", "2", "--scenario", "2", "--seed", "3", "--duration",
+                 SECONDS, "--gcs", f"udpout:127.0.0.1:{gcs.port}", "--json", "--out", str(out),
+                 "--controller-processes", processes],
+                capture_output=True, text=True, timeout=180,
+            )  # fmt: skip
+            assert up.returncode == 0, up.stderr[-3000:]
+            assert [v["name"] for v in json.loads(up.stdout)["vehicles"]] == ["uav1", "uav2"]
+            truths[processes] = [np.load(out / f"uav{k}" / TRUTH_FILE) for k in (1, 2)]
+            for k in (1, 2):
+                assert (out / f"uav{k}" / "flight.tlog").stat().st_size > 100_000
+                assert len(load(out / f"uav{k}")["t"]) == 1000
+    finally:
+        messages = gcs.close()
+    for one, each in zip(truths["one"], truths["each"], strict=True):
+        assert np.array_equal(one["position"], each["position"])
+        assert np.array_equal(one["attitude"], each["attitude"])
+    beats = {m.get_srcSystem() for m in messages if m.get_type() == "HEARTBEAT"}
+    assert beats == {1, 2}
+
+
+def test_a_fleet_controller_refuses_options_of_one_vehicle():
+    """`controller --vehicles N`: --vehicle, a --tlog without {vehicle} and a listening
+    --gcs name one vehicle: each is one line and exit 2, before any link is opened."""
+    for extra, words in (
+        (("--vehicle", "uav7"), "--vehicle names one vehicle"),
+        (("--tlog", "flight.tlog"), "{vehicle}"),
+        (("--gcs", "udpin:127.0.0.1:14550"), "must be a destination"),
+    ):
+        done = subprocess.run(
+            [*CLI, "controller", "--vehicles", "3", "--no-zenoh", *extra],
+            capture_output=True, text=True, timeout=30,
+        )  # fmt: skip
+        assert done.returncode == 2 and words in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_a_realtime_fleet_of_five_stays_on_its_paths(tmp_path):
+    """Real time, five vehicles (their controllers in one process), 6 s: every vehicle's
+    helix (from its own start) flown within 1 cm RMS after 3 s, by the plant's truth
+    (0.6 mm on a quiet machine; five is the largest fleet that holds here, bench_fleet)."""
     out = tmp_path / "fleet"
     up = subprocess.run(
-        [*CLI, "up", "--vehicles", "3", "--realtime", "--duration", "6", "--gcs", "none",
+        [*CLI, "up", "--vehicles", "5", "--realtime", "--duration", "6", "--gcs", "none",
          "--json", "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert up.returncode == 0, up.stderr[-3000:]
     report = json.loads(up.stdout)
     print(f"\nplant: {report['plant']}")
-    for k, start in enumerate(grid_starts(3, 3.0)):
+    for k, start in enumerate(grid_starts(5, 3.0)):
         rec = load(out / f"uav{k + 1}")
         err = rec["position_d"] - rec["position"]
         rms = np.sqrt(np.mean(err[rec["t"] >= 3.0] ** 2, axis=0))

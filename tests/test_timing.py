@@ -454,3 +454,22 @@ def test_impairment_rejects_nonsense():
         Impairment(latency=-0.1)
     with pytest.raises(ValueError, match="outage"):
         Impairment(outages=((1.0, 0.0),))
+
+
+def test_the_speed_meter_is_not_fooled_by_a_busy_controller():
+    """A busy controller reads each state 0-10 ms late, and the last 120 ms of the half
+    second in one burst when a stall ends: the least delayed arrival of each 50 ms of
+    stamps still gives the plant's speed (a fit through every arrival says 0.92 here; a
+    fleet vehicle was flown on such a wrong clock and lost)."""
+    rng = random.Random(4)
+    meter = SpeedMeter(span=0.5)
+    speed = None
+    for k in range(400):
+        t = k * DT
+        wall = 10.0 + t + 0.010 * rng.random()
+        if 0.38 <= t < 0.50:
+            wall = 10.50  # read only when the stall ended
+        speed = meter.add(t, wall)
+        if speed is not None:
+            break
+    assert speed == pytest.approx(1.0, rel=0.01)

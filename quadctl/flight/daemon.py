@@ -36,6 +36,7 @@ out at 1 Hz of wall-clock time, flight events (a mission item reached) and notic
 from __future__ import annotations
 
 import collections
+import selectors
 import signal
 import sys
 import time
@@ -49,7 +50,7 @@ from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.gcs import GcsServer, ParameterStore, telemetry
 from bridge.link import Link, TlogWriter
-from bridge.zenoh_link import ControllerLink
+from bridge.zenoh_link import ControllerLink, FleetWatch
 from quadctl.control import ControlOutput
 from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor, sample_plan
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
@@ -113,11 +114,17 @@ class ControllerDaemon:
         progress: Callable[[float, float], None] | None = None,
         zenoh_session=None,
         params: ParameterStore | None = None,
+        tag: str = "controller",
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
+        self.tag = tag  # what its lines on stderr begin with
         self.realtime = not settings.lockstep
         self.params = params or ParameterStore()
-        self.monitor: SeparationMonitor | None = None  # with zenoh: the fleet around
+        self.monitor = (  # with zenoh: the fleet around (fed by a FleetWatch)
+            SeparationMonitor(settings.vehicle_name, settings.separation)
+            if zenoh_session is not None
+            else None
+        )
         self.fc = self._new_flight(vehicle, gains)
         self.zenoh_session = zenoh_session
         self.zenoh: ControllerLink | None = None
@@ -171,6 +178,7 @@ class ControllerDaemon:
         self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
         self._speed = SpeedMeter()
         self._next_tick: float | None = None  # real time: when the next command leaves
+        self.due = 0.0  # wall time: call service() again by then
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
         self._to_state = {
             wire.HIL_STATE: wire.state_from_hil_state,
@@ -228,7 +236,7 @@ class ControllerDaemon:
         )
         for other, distance in monitor.crossings(p):
             text = f"within {distance:.2f} m of {other} (separation {monitor.threshold:g} m)"
-            print(f"controller: separation: {text}", file=sys.stderr, flush=True)
+            print(f"{self.tag}: separation: {text}", file=sys.stderr, flush=True)
             link.publish_status("separation", vehicle=other, distance_m=round(distance, 3))
         if now >= self._next_plan_pub and self.fc.references is not None:
             self._publish_plan(now)
@@ -342,7 +350,7 @@ class ControllerDaemon:
         if abs(speed - expected) > 0.05 * expected:
             adopted = float(f"{speed:.3g}")
             print(
-                f"controller: warning: the plant runs at {adopted:g} simulated seconds per "
+                f"{self.tag}: warning: the plant runs at {adopted:g} simulated seconds per "
                 f"second, not --speed-factor {expected:g}; flying at its speed from now on "
                 f"(give both the same --speed-factor: until now every prediction was off)",
                 file=sys.stderr,
@@ -354,7 +362,7 @@ class ControllerDaemon:
         if not self._rate_warned:
             self._rate_warned = True
             print(
-                f"controller: warning: states are {gap / 1000:g} ms of simulated time apart, "
+                f"{self.tag}: warning: states are {gap / 1000:g} ms of simulated time apart, "
                 f"the control period is {self._dt_us / 1000:g} ms: --rate must equal the "
                 "plant's",
                 file=sys.stderr,
@@ -439,7 +447,7 @@ class ControllerDaemon:
         notices = self.fc.notices
         while notices:
             what, text = notices.popleft()
-            print(f"controller: {what}: {text}", file=sys.stderr, flush=True)
+            print(f"{self.tag}: {what}: {text}", file=sys.stderr, flush=True)
             if self.station is not None:
                 self._to_gcs(self.station.statustext(f"{what}: {text}"))
             if self.zenoh is not None:
@@ -480,7 +488,7 @@ class ControllerDaemon:
     def _restart(self, state: VehicleState) -> None:
         self.restarts += 1
         print(
-            f"controller: the plant's time went back to t = {state.t:.3f} s: a new flight "
+            f"{self.tag}: the plant's time went back to t = {state.t:.3f} s: a new flight "
             f"(the record of the previous {self.steps} steps is dropped)",
             file=sys.stderr,
             flush=True,
@@ -504,7 +512,7 @@ class ControllerDaemon:
         self.failsafes += 1
         self._next_tick = None
         print(
-            f"controller: failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
+            f"{self.tag}: failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
             f"t = {self._newest_t():.3f} s); not commanding",
             file=sys.stderr,
             flush=True,
@@ -523,7 +531,7 @@ class ControllerDaemon:
         self.fc.commander.set_failsafe(False)
         self.fc.resume(state)
         print(
-            f"controller: states are back at t = {state.t:.3f} s after "
+            f"{self.tag}: states are back at t = {state.t:.3f} s after "
             f"{now - self._last_state_wall:.2f} s; commanding again",
             file=sys.stderr,
             flush=True,
@@ -556,7 +564,7 @@ class ControllerDaemon:
             self._to_gcs([telemetry.heartbeat(self.gcs_mav, custom, armed, status)])
         for link in (self.plant, self.gcs):
             for notice in link.signing_notices() if link is not None else ():
-                print(f"controller: {notice}", file=sys.stderr, flush=True)
+                print(f"{self.tag}: {notice}", file=sys.stderr, flush=True)
 
     def _link_status(self, now: float) -> None:
         """Once a second: the link's health to the GCS, and `link_degraded` /
@@ -580,7 +588,7 @@ class ControllerDaemon:
         self._link_degraded = degraded
         event = "link_degraded" if degraded else "link_recovered"
         print(
-            f"controller: {event.replace('_', ' ')}: {h['loss']:.1%} of the states lost, "
+            f"{self.tag}: {event.replace('_', ' ')}: {h['loss']:.1%} of the states lost, "
             f"{h['reordered']} reordered, {h['duplicates']} duplicated in the last second, "
             f"age p99 {age:g} ms",
             file=sys.stderr,
@@ -601,78 +609,106 @@ class ControllerDaemon:
     # --- loop -----------------------------------------------------------------------------------
 
     def run(self) -> int:
+        """One vehicle: its loop, waiting on its plant link, until the flight's end or a
+        signal."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._request_stop)
         clock = time.perf_counter
         plant = self.plant
-        self._waiting_notice = clock() + WAITING_NOTICE_S
+        watch = None
+        try:
+            self.start()
+            if self.zenoh is not None:
+                watch = FleetWatch(self.zenoh_session, [self.monitor])
+            while self.running(clock()):
+                plant.timeout = min(RECV_TIMEOUT_S, max(0.0, self.due - clock()))
+                data = plant.recv()
+                now = clock()
+                if data is not None:
+                    self.receive(data, now)
+                    now = clock()
+                self.service(now)
+        finally:
+            if watch is not None:
+                watch.close()
+            self.close()
+        return 0
+
+    def start(self) -> None:
+        """Say what runs; with zenoh, declare the vehicle's keys (commands may come at once)."""
         mode = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speed_factor:g}"
         print(
-            f"controller: plant {plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
+            f"{self.tag}: plant {self.plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
             f"{1.0 / self.dt:g} Hz, {mode}, trajectory {self.cfg.trajectory}",
             file=sys.stderr,
             flush=True,
         )
-        try:
-            if self.zenoh_session is not None:
-                self.zenoh = ControllerLink(
-                    self.zenoh_session,
-                    schemas.keys(self.cfg.vehicle_name),
-                    self.cfg.volume,
-                    self._on_command,
-                )
-                self.monitor = SeparationMonitor(self.cfg.vehicle_name, self.cfg.separation)
-                self.zenoh.watch_fleet(self.monitor)
-                self.fc.plan_check = self.monitor.conflict_error
-            while not self.stop_requested and not (self.finished and self._lingered(clock())):
-                tick = self._next_tick
-                plant.timeout = (
-                    RECV_TIMEOUT_S
-                    if tick is None
-                    else min(RECV_TIMEOUT_S, max(0.0, tick - clock()))
-                )
-                data = plant.recv()
-                now = clock()
-                if data is not None:
-                    self._handle(data, now)
-                    self._drain(now)
-                    now = clock()
-                if (
-                    self.fc.started
-                    and not self.failsafe
-                    and not self.finished
-                    and now - self._last_state_wall > FAILSAFE_S
-                ):
-                    self._enter_failsafe(now)
-                tick = self._next_tick
-                if tick is not None and now >= tick and not self.finished:
-                    self._tick(now)
-                if self.station is not None and now >= self._next_gcs_poll:
-                    self._next_gcs_poll = now + GCS_POLL_S
-                    self._serve_gcs(now)
-                self._heartbeat(now)
-                self._link_status(now)
-                if not self.fc.started and now >= self._waiting_notice:
-                    self._waiting_notice = float("inf")
-                    print(
-                        f"controller: no state from the plant on {plant.url} after "
-                        f"{WAITING_NOTICE_S:g} s: is it running, and do both sides have the "
-                        "same --signing-key (or none)?",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                if self.realtime:
-                    self._timesync(now)
-        finally:
-            self.fc.close()  # answers the commands not taken, while zenoh can still carry them
-            if self.zenoh is not None:
-                self.zenoh.close()
-            for link in (self.plant, self.gcs):
-                if link is not None:
-                    link.close()
-            if self.tlog is not None:
-                self.tlog.close()
-        return 0
+        self._waiting_notice = time.perf_counter() + WAITING_NOTICE_S
+        if self.zenoh_session is not None:
+            self.zenoh = ControllerLink(
+                self.zenoh_session,
+                schemas.keys(self.cfg.vehicle_name),
+                self.cfg.volume,
+                self._on_command,
+            )
+
+    def running(self, now: float) -> bool:
+        """Not signalled, and not past the flight's end (lockstep: and its linger)."""
+        return not self.stop_requested and not (self.finished and self._lingered(now))
+
+    def receive(self, data: bytes, now: float) -> None:
+        """A datagram of the plant link, then the rest of its backlog."""
+        self._handle(data, now)
+        self._drain(now)
+
+    def service(self, now: float) -> None:
+        """Everything due at `now`: failsafe, the real-time tick, the GCS, the periodic
+        messages; `due` is then the wall time this must be called again (at the latest)."""
+        fc = self.fc
+        if (
+            fc.started
+            and not self.failsafe
+            and not self.finished
+            and now - self._last_state_wall > FAILSAFE_S
+        ):
+            self._enter_failsafe(now)
+        tick = self._next_tick
+        if tick is not None and now >= tick and not self.finished:
+            self._tick(now)
+        if self.station is not None and now >= self._next_gcs_poll:
+            self._next_gcs_poll = now + GCS_POLL_S
+            self._serve_gcs(now)
+        self._heartbeat(now)
+        self._link_status(now)
+        if not fc.started and now >= self._waiting_notice:
+            self._waiting_notice = float("inf")
+            print(
+                f"{self.tag}: no state from the plant on {self.plant.url} after "
+                f"{WAITING_NOTICE_S:g} s: is it running, and do both sides have the "
+                "same --signing-key (or none)?",
+                file=sys.stderr,
+                flush=True,
+            )
+        if self.realtime:
+            self._timesync(now)
+        due = min(now + RECV_TIMEOUT_S, self._next_heartbeat)
+        if self._next_tick is not None and not self.finished:
+            due = min(due, self._next_tick)
+        if self.station is not None:
+            due = min(due, self._next_gcs_poll)
+        self.due = due
+
+    def close(self) -> None:
+        """Answer the commands not taken (while zenoh can still carry them), undeclare the
+        vehicle's keys, close its links and tlog."""
+        self.fc.close()
+        if self.zenoh is not None:
+            self.zenoh.close()
+        for link in (self.plant, self.gcs):
+            if link is not None:
+                link.close()
+        if self.tlog is not None:
+            self.tlog.close()
 
     def _drain(self, now: float) -> None:
         """Everything else the plant link holds (at most `DRAIN_READS` datagrams), before
@@ -746,4 +782,59 @@ class ControllerDaemon:
                 p50, p99 = np.percentile(np.array(refs.latencies) * 1e6, [50, 99])
                 fields["command_latency_p50_us"] = f"{p50:.0f}"
                 fields["command_latency_p99_us"] = f"{p99:.0f}"
-        return "controller: summary " + " ".join(f"{k}={v}" for k, v in fields.items())
+        return f"{self.tag}: summary " + " ".join(f"{k}={v}" for k, v in fields.items())
+
+
+def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
+    """Several vehicles' controllers in one process (`quadctl controller --vehicles N`):
+    one loop waits on all their plant links at once and serves each daemon what is due
+    (its datagrams, its tick, its GCS, its periodic messages); one zenoh session carries
+    every vehicle's keys and one FleetWatch feeds every separation monitor. Returns when
+    every flight has ended, or on a signal."""
+
+    def request_stop(signum, frame) -> None:
+        for daemon in daemons:
+            daemon.stop_requested = True
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    clock = time.perf_counter
+    selector = selectors.DefaultSelector()
+    watch = None
+    active: list[ControllerDaemon] = []
+    try:
+        for daemon in daemons:
+            daemon.start()
+            daemon.plant.timeout = 0.0
+            selector.register(daemon.plant.fileno(), selectors.EVENT_READ, daemon)
+            active.append(daemon)
+        if session is not None:
+            watch = FleetWatch(session, [d.monitor for d in daemons])
+        while active:
+            now = clock()
+            wait = min(d.due for d in active) - now
+            ready = selector.select(min(RECV_TIMEOUT_S, max(0.0, wait)))
+            now = clock()
+            served = set()
+            for key, _ in ready:
+                daemon = key.data
+                data = daemon.plant.recv()
+                if data is not None:
+                    daemon.receive(data, now)
+                    daemon.service(clock())
+                    served.add(daemon)
+            now = clock()
+            for daemon in list(active):
+                if daemon not in served and daemon.due <= now:
+                    daemon.service(now)
+                if not daemon.running(now):
+                    selector.unregister(daemon.plant.fileno())
+                    active.remove(daemon)
+                    daemon.close()
+    finally:
+        if watch is not None:
+            watch.close()
+        for daemon in active:
+            daemon.close()
+        selector.close()
+    return 0

@@ -144,31 +144,36 @@ class LinkClock:
 
 
 class SpeedMeter:
-    """The plant's simulated seconds per wall-clock second: the least-squares slope of the
-    arrivals (wall against stamp), so the link's jitter averages out."""
+    """The plant's simulated seconds per wall-clock second, from the least delayed arrival
+    in each `bucket` of stamps (a delay only ever makes an arrival later: the lower
+    envelope is the plant's clock) and the median of the slopes between them (Theil–Sen):
+    a controller busy for a while, its states read late in a burst, moves a few of those
+    points, not the median."""
 
-    def __init__(self, span: float = 0.5):
-        self.span = span
-        self._n = 0
-        self._sums = [0.0, 0.0, 0.0, 0.0]  # Σt, Σw, Σt², Σtw (relative to the first)
+    def __init__(self, span: float = 0.5, bucket: float = 0.05):
+        self.span, self.bucket = span, bucket
         self._origin: tuple[float, float] | None = None
+        self._least: dict[int, tuple[float, float]] = {}  # bucket → (t, w) least delayed
 
     def add(self, t: float, wall: float) -> float | None:
         """One arrival; the speed once `span` wall seconds have been seen, else None."""
         if self._origin is None:
             self._origin = (t, wall)
         t, w = t - self._origin[0], wall - self._origin[1]
-        s = self._sums
-        self._n += 1
-        s[0] += t
-        s[1] += w
-        s[2] += t * t
-        s[3] += t * w
-        if w < self.span:
+        k = int(t // self.bucket)
+        best = self._least.get(k)
+        if best is None or w - t < best[1] - best[0]:
+            self._least[k] = (t, w)
+        if w < self.span or len(self._least) < 3:
             return None
-        n = self._n
-        slope = (n * s[3] - s[0] * s[1]) / (n * s[2] - s[0] * s[0])  # wall seconds per t
-        return 1.0 / slope
+        points = sorted(self._least.values())
+        slopes = sorted(
+            (b[1] - a[1]) / (b[0] - a[0])  # wall seconds per t
+            for i, a in enumerate(points)
+            for b in points[i + 1 :]
+            if b[0] > a[0]
+        )
+        return 1.0 / statistics.median(slopes)
 
 
 _HEALTH_WINDOW_S = 1.0
