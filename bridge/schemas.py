@@ -564,13 +564,16 @@ def encode_state(
     motors: Sequence[float] | None = None,
     link: Mapping[str, Any] | None = None,
     nearest: tuple[str, float] | None = None,
+    sliding: Mapping[str, Any] | None = None,
 ) -> bytes:
     """State payload for ``quadctl/<v>/state``.
 
     ``attitude`` is [roll, pitch, yaw], ``setpoint`` the reference position, ``error`` is
     p^d - p, ``motors`` the 4 rotor speeds (rad/s), ``link`` the health of the plant link
     (states_per_s, loss, reordered, duplicates, age_p50_ms, age_p99_ms, ...), ``nearest``
-    the closest other vehicle of a fleet ({"vehicle", "distance_m"}).  Vectors keep
+    the closest other vehicle of a fleet ({"vehicle", "distance_m"}), ``sliding`` the
+    sliding-mode internals (s_o, ξ^e, boundary-layer shares, disturbance estimates
+    against β, reaching conditions; `CascadedController.sliding`).  Vectors keep
     6 significant digits and
     ``t`` is rounded to microseconds; non-finite values are sent as null so the publisher
     never fails and the payload stays valid JSON.
@@ -591,6 +594,11 @@ def encode_state(
         obj["link"] = _sanitize(link)
     if nearest is not None:  # a fleet: the closest other vehicle
         obj["nearest"] = {"vehicle": nearest[0], "distance_m": round(float(nearest[1]), 4)}
+    if sliding is not None:
+        obj["sliding"] = {
+            k: _vec_state(v, k) if isinstance(v, tuple) else _sanitize(v)
+            for k, v in sliding.items()
+        }
     return _dumps(obj)
 
 

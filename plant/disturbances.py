@@ -87,12 +87,15 @@ class DrydenGust(_Bounded):
         return self._clip(self._x)
 
 
-def for_scenario(scenario: int, dt: float, seed: int):
-    """The disturbance generator of scenario 1, 2 or 3 (SPEC §3)."""
+def for_scenario(
+    scenario: int, dt: float, seed: int, amplitude: float = 1.0, correlation_time: float = 1.0
+):
+    """The disturbance generator of scenario 1, 2 or 3 (SPEC §3); `amplitude` scales its
+    bounds, `correlation_time` is scenario III's gust T (campaign dispersions)."""
     if scenario == 1:
         return NoDisturbance()
     if scenario == 2:
-        return WhiteNoise(1.0, 1.0, seed)
+        return WhiteNoise(amplitude, amplitude, seed)
     if scenario == 3:
-        return DrydenGust(1.0, 2.0, seed, dt)
+        return DrydenGust(amplitude, 2.0 * amplitude, seed, dt, correlation_time)
     raise ValueError(f"unknown scenario {scenario!r} (choose 1, 2 or 3)")

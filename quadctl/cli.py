@@ -157,6 +157,14 @@ def cmd_simulate(args) -> int:
     from quadctl.offline.report import draw_report
     from quadctl.offline.simulate import RunSettings, fly_offline
 
+    if args.campaign is not None:
+        from quadctl.campaign.commands import replay
+
+        return replay(args)
+    if args.run is not None:
+        raise UsageError("--run replays a run of a --campaign SPEC.toml")
+    args.gains = args.gains or "tuned"
+
     vehicle, gains = load_flight_params(args)
     settings = RunSettings(args.scenario, args.seed, args.duration, args.substeps)
     result = fly_offline(vehicle, gains, settings, progress_printer("simulate"))
@@ -207,7 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
         "print the metrics of SPEC §3.",
     )
     add_flight_options(p)
-    p.set_defaults(func=cmd_simulate)
+    from quadctl.campaign.commands import add_campaign_commands, add_replay_options
+
+    add_replay_options(p)
+    p.set_defaults(func=cmd_simulate, gains=None)
 
     p = sub.add_parser(
         "report",
@@ -220,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     from quadctl.sitl_commands import add_sitl_commands  # here: it imports this module
 
     add_sitl_commands(sub)
+    add_campaign_commands(sub)
     from quadctl.client import add_client_parsers
 
     add_client_parsers(sub)
@@ -231,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "gains", None) not in (None, *GAIN_PRESETS) and not Path(args.gains).exists():
+    gains = None if getattr(args, "campaign", None) else getattr(args, "gains", None)
+    if gains not in (None, *GAIN_PRESETS) and not Path(gains).exists():
         parser.exit(
             EXIT_USAGE,
             f"quadctl: error: --gains: {args.gains}: not 'paper', 'tuned' or an existing file\n",

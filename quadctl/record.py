@@ -31,6 +31,10 @@ COLUMNS = {
     "torque": 3,
     "omega": 4,
     "saturated": 1,
+    "surface": 3,  # s_o (29)
+    "rate_error": 3,  # ξ^e (6)
+    "disturbance_outer": 3,  # Δf̂_o
+    "disturbance_inner": 3,  # Δf̂_I
 }
 
 
@@ -86,6 +90,10 @@ class Recorder(_Table):
                 *out.torque,
                 *out.omega,
                 float(out.saturated),
+                *out.surface,
+                *out.rate_error,
+                *out.disturbance_outer,
+                *out.disturbance_inner,
             )
         )
 

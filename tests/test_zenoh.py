@@ -149,6 +149,12 @@ def test_bad_payloads_are_refused_by_field_and_the_vehicle_keeps_tracking(flight
     state = f.client.latest_state()
     assert state["mode"] == "setpoint"
     assert np.linalg.norm(np.array(state["position"]) - (1.0, 1.0, 2.0)) < 0.05
+    sliding = state["sliding"]  # the law's internals (issue 12), hovering in scenario I
+    print(f"\nsliding: {sliding}")
+    assert sliding["beta_outer"] == 2.5 and sliding["boundary_outer"] == 0.5
+    assert sliding["reaching_outer"] and sliding["reaching_inner"]
+    assert max(map(abs, sliding["disturbance_outer"])) < 0.5
+    assert max(map(abs, sliding["surface"])) < 0.5 and 0.5 < sliding["inside_outer"] <= 1.0
     f.finish()
     assert int(f.controller.summary()["commands_rejected"]) == len(BAD) + 1
 

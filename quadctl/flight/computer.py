@@ -361,6 +361,11 @@ class FlightComputer:
                 self.commander.mission_progress(event["index"])
             self.events.append(event)
 
+    @property
+    def law_running(self) -> bool:
+        """The control law computed the last command (in flight, not idle or off)."""
+        return self._flying
+
     def horizon(self) -> float:
         """How far the last command was predicted ahead of the newest state, s."""
         if self.t is None or self.estimate is None:

@@ -232,6 +232,7 @@ class ControllerDaemon:
                 out.omega,
                 self.link_health(),
                 monitor.nearest(p),
+                self.fc.law.sliding(out) if self.fc.law_running else None,
             )
         )
         for other, distance in monitor.crossings(p):

@@ -44,7 +44,7 @@ def draw_report(directory: Path | str) -> list[Path]:
     ax.set_zlabel("z (up) [m]")
     ax.set_title(f"(a) 3-D trajectory — {title}")
     ax.legend()
-    written.append(_save(fig, directory / "path3d.png"))
+    written.append(save_figure(fig, directory / "path3d.png"))
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for i, ax in enumerate(axes):
@@ -55,7 +55,7 @@ def draw_report(directory: Path | str) -> list[Path]:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(b) position p vs p^d — {title}")
-    written.append(_save(fig, directory / "position.png"))
+    written.append(save_figure(fig, directory / "position.png"))
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for i, ax in enumerate(axes):
@@ -66,7 +66,7 @@ def draw_report(directory: Path | str) -> list[Path]:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(c) attitude η vs η^d — {title}")
-    written.append(_save(fig, directory / "attitude.png"))
+    written.append(save_figure(fig, directory / "attitude.png"))
 
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
     axes[0].plot(t, rec["thrust"])
@@ -91,11 +91,53 @@ def draw_report(directory: Path | str) -> list[Path]:
         axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(d) thrust and torques (demanded) — {title}")
-    written.append(_save(fig, directory / "inputs.png"))
+    written.append(save_figure(fig, directory / "inputs.png"))
+    if "surface" in rec and np.any(rec["surface"]):
+        written.append(_draw_sliding(rec, directory, title))
     return written
 
 
-def _save(fig, path: Path) -> Path:
+def _gains_of(rec: dict):
+    """The record's gains (for β and ε), when its meta names a loadable set."""
+    from quadctl.params import ConfigError, load_gains
+
+    try:
+        return load_gains(str(rec["meta_gains"]), int(rec.get("meta_scenario", 1)))
+    except (KeyError, ConfigError, ValueError):
+        return None
+
+
+def _draw_sliding(rec: dict, directory: Path, title: str) -> Path:
+    """sliding.png: s_o (29) and ξ^e (6) against their boundary layers ±ε, and the
+    estimated lumped disturbances Δf̂_o, Δf̂_I against ±β_o, ±β_I — inside the bands the
+    reaching conditions (26), (36) hold."""
+    t = rec["t"]
+    gains = _gains_of(rec)
+    panels = (
+        ("surface", "$s_o$ [m/s]", "boundary_outer", "ε_o"),
+        ("rate_error", "$ξ^e$ [rad/s]", "boundary_inner", "ε_I"),
+        ("disturbance_outer", "$Δ\\hat f_o$ [m/s²]", "beta_outer", "β_o"),
+        ("disturbance_inner", "$Δ\\hat f_I$ [rad/s²]", "beta_inner", "β_I"),
+    )
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
+    for ax, (column, label, bound, name) in zip(axes, panels, strict=True):
+        for i in range(3):
+            ax.plot(t, rec[column][:, i], lw=0.8, label=AXES[i])
+        width = getattr(gains, bound) if gains is not None else 0.0
+        if width > 0:
+            ax.axhspan(-width, width, color="green", alpha=0.12, label=f"±{name} = {width:g}")
+        typical = float(np.percentile(np.abs(rec[column]), 99.5))  # a take-off spike aside
+        ax.set_ylim(-1.3 * max(width, typical), 1.3 * max(width, typical))
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8, ncol=4)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(f"sliding-mode internals — {title}")
+    return save_figure(fig, directory / "sliding.png")
+
+
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close a figure."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -123,4 +165,4 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     ax.set_title(f"the fleet: {len(names)} vehicles (dashed: references)")
     if drawn:
         ax.legend(loc="upper left", fontsize="small")
-    return _save(fig, directory / "fleet.png")
+    return save_figure(fig, directory / "fleet.png")

@@ -1,0 +1,1 @@
+"""Campaigns: many seeded offline flights drawn from a spec, run, tabulated, tuned."""

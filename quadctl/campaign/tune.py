@@ -1,0 +1,207 @@
+"""`quadctl tune`: a gain search (optuna) whose objective is a campaign statistic.
+
+```toml
+[tune]
+trials = 40                 # trials of a session (--trials overrides)
+runs = 50                   # runs of the campaign per trial (its first ones; default all)
+sampler = "tpe"             # or "cmaes"
+base = "tuned"              # the gain set whose other values the trials keep
+objective = "p95:peak_error_m"   # pXX or max of a summary metric, minimised
+min_success_rate = 0.99     # below it a trial is penalised by its shortfall
+[tune.search]               # gain = [low, high] (a vector gain: its three axes alike)
+beta_outer = [0.0, 1.0]
+boundary_outer = [0.001, 0.2]
+```
+
+The study lives in DIR/study.sqlite3 (optuna's RDB storage): a session started again adds
+trials to it. Each trial's gains are written to DIR/trials/<n>.toml and flown as a
+campaign of its own in DIR/trials/<n>/ through the same executor (local or Ray), so every
+trial can be inspected and its runs replayed. The best trial's gains go to
+DIR/best_gains.toml, usable with --gains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from pathlib import Path
+
+from quadctl.campaign.runner import Executor, run_campaign
+from quadctl.campaign.spec import CampaignSpec
+from quadctl.campaign.summary import summarise
+from quadctl.params import Gains, load_gains
+
+TUNE_KEYS = ("trials", "runs", "sampler", "base", "objective", "min_success_rate", "search",
+             "seed")  # fmt: skip
+SAMPLERS = ("tpe", "cmaes")
+STATISTICS = ("p50", "p95", "p99", "max")
+PENALTY = 1000.0  # objective added per unit of success rate short of the minimum
+STUDY = "quadctl-tune"
+
+
+class TuneError(Exception):
+    """A [tune] table that cannot be used (one line naming the key)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSpec:
+    trials: int
+    runs: int
+    sampler: str
+    base: str
+    statistic: str
+    metric: str
+    min_success_rate: float
+    search: dict[str, tuple[float, float]]
+    seed: int
+
+
+def tune_spec(spec: CampaignSpec) -> TuneSpec:
+    where = f"{spec.path}: tune"
+    t = spec.tune
+    if not t:
+        raise TuneError(f"{where}: missing table [tune]")
+    for key in t:
+        if key not in TUNE_KEYS:
+            raise TuneError(f"{where}.{key}: unknown key (known: {', '.join(TUNE_KEYS)})")
+    objective = t.get("objective", "p95:peak_error_m")
+    statistic, _, metric = str(objective).partition(":")
+    if statistic not in STATISTICS or not metric:
+        raise TuneError(
+            f"{where}.objective: expected STAT:METRIC with STAT one of "
+            f"{', '.join(STATISTICS)}, e.g. p95:peak_error_m, got {objective!r}"
+        )
+    sampler = t.get("sampler", "tpe")
+    if sampler not in SAMPLERS:
+        raise TuneError(f"{where}.sampler: expected one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    search = t.get("search", {})
+    if not isinstance(search, dict) or not search:
+        raise TuneError(f"{where}.search: expected a table of gain = [low, high]")
+    known = {f.name: f for f in dataclasses.fields(Gains)}
+    space = {}
+    for name, bounds in search.items():
+        if name not in known or name == "control_rate":
+            raise TuneError(f"{where}.search.{name}: not a gain that can be searched")
+        numbers = isinstance(bounds, list) and all(
+            isinstance(b, int | float) and not isinstance(b, bool) for b in bounds
+        )
+        ok = numbers and len(bounds) == 2
+        if not ok or not bounds[0] < bounds[1]:
+            raise TuneError(f"{where}.search.{name}: expected [low, high] with low < high")
+        space[name] = (float(bounds[0]), float(bounds[1]))
+    runs = t.get("runs", spec.runs)
+    trials = t.get("trials", 20)
+    for key, value in (("runs", runs), ("trials", trials)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise TuneError(f"{where}.{key}: expected an integer >= 1, got {value!r}")
+    if runs > spec.runs:
+        raise TuneError(f"{where}.runs: {runs} is more than the campaign's {spec.runs}")
+    rate = t.get("min_success_rate", 0.0)
+    if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 <= rate <= 1:
+        raise TuneError(f"{where}.min_success_rate: expected a number in [0, 1], got {rate!r}")
+    base = t.get("base", spec.gains[0])
+    seed = t.get("seed", spec.seed)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise TuneError(f"{where}.seed: expected an integer, got {seed!r}")
+    return TuneSpec(trials, runs, sampler, base, statistic, metric, float(rate), space, seed)
+
+
+def gains_toml(gains: Gains) -> str:
+    """A gains file of every value (loadable with --gains, exactly these values)."""
+    lines = ["# written by quadctl tune"]
+    for f in dataclasses.fields(gains):
+        v = getattr(gains, f.name)
+        if isinstance(v, tuple):
+            text = "[" + ", ".join(repr(float(x)) for x in v) + "]"
+        else:
+            text = repr(float(v))
+        lines.append(f"{f.name} = {text}")
+    return "\n".join(lines) + "\n"
+
+
+def _trial_gains(base: Gains, values: dict[str, float]) -> Gains:
+    changes = {}
+    for name, value in values.items():
+        current = getattr(base, name)
+        changes[name] = (value, value, value) if isinstance(current, tuple) else value
+    return dataclasses.replace(base, **changes)
+
+
+def objective_value(summary: dict, gains_name: str, t: TuneSpec) -> tuple[float, float, float]:
+    """(objective, statistic, success rate) of one trial's campaign."""
+    s = summary["gain_sets"][gains_name]
+    stats = s["metrics"].get(t.metric)
+    if t.metric not in s["metrics"]:
+        raise TuneError(f"tune.objective: unknown metric {t.metric!r} "
+                        f"(known: {', '.join(s['metrics'])})")  # fmt: skip
+    value = math.inf if stats is None else stats[t.statistic]
+    rate = s["success_rate"]
+    shortfall = max(0.0, t.min_success_rate - rate)
+    objective = value + PENALTY * shortfall if math.isfinite(value) else PENALTY * (1 + shortfall)
+    return objective, value, rate
+
+
+def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None = None) -> dict:
+    import optuna
+
+    t = tune_spec(spec)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "trials").mkdir(exist_ok=True)
+    base = load_gains(spec.resolve(t.base), spec.scenario)
+    sampler = (
+        optuna.samplers.TPESampler(seed=t.seed)
+        if t.sampler == "tpe"
+        else optuna.samplers.CmaEsSampler(seed=t.seed)
+    )
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = f"sqlite:///{(out / 'study.sqlite3').resolve()}"
+    study = optuna.create_study(study_name=STUDY, storage=storage, sampler=sampler,
+                                direction="minimize", load_if_exists=True)  # fmt: skip
+    count = t.trials if trials is None else trials
+
+    def evaluate(trial: optuna.Trial) -> float:
+        values = {name: trial.suggest_float(name, lo, hi) for name, (lo, hi) in t.search.items()}
+        gains = _trial_gains(base, values)
+        path = out / "trials" / f"{trial.number}.toml"
+        path.write_text(gains_toml(gains))
+        name = str(path.resolve())
+        trial_spec = dataclasses.replace(spec, gains=(name,))
+        rows = run_campaign(trial_spec, out / "trials" / str(trial.number), executor,
+                            runs=t.runs)  # fmt: skip
+        objective, value, rate = objective_value(summarise(trial_spec, rows), name, t)
+        trial.set_user_attr("statistic", value)
+        trial.set_user_attr("success_rate", rate)
+        trial.set_user_attr("gains_file", name)
+        print(
+            f"tune: trial {trial.number}: {t.statistic} {t.metric} {value:.6g}, success "
+            f"{100 * rate:.1f} % -> objective {objective:.6g}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return objective
+
+    if count:
+        study.optimize(evaluate, n_trials=count)
+    best = study.best_trial
+    best_file = out / "best_gains.toml"
+    best_gains = _trial_gains(base, best.params)
+    best_file.write_text(gains_toml(best_gains))
+    done = [tr for tr in study.trials if tr.state == optuna.trial.TrialState.COMPLETE]
+    text = (
+        f"tune: {len(done)} trials in {out / 'study.sqlite3'}; best: trial {best.number}, "
+        f"{t.statistic} {t.metric} {best.user_attrs['statistic']:.6g}, success "
+        f"{100 * best.user_attrs['success_rate']:.1f} %, gains "
+        + ", ".join(f"{k} = {v:.6g}" for k, v in best.params.items())
+        + f"; written to {best_file}"
+    )
+    return {
+        "trials": len(done),
+        "best_trial": best.number,
+        "objective": best.value,
+        "statistic": best.user_attrs["statistic"],
+        "success_rate": best.user_attrs["success_rate"],
+        "params": best.params,
+        "best_gains": str(best_file),
+        "text": text,
+    }

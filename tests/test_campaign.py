@@ -1,0 +1,235 @@
+"""Campaigns (issue 11): strict specs, reproducible draws, identical tables, replays,
+resume after SIGKILL, and a tune study that resumes from its SQLite file."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sitl_harness import CLI
+
+from quadctl.campaign.runner import fly_run
+from quadctl.campaign.spec import dispersed_vehicle, load_spec
+from quadctl.campaign.summary import wilson
+from quadctl.offline.simulate import RunSettings, Sensing, _Sensor, fly_offline
+from quadctl.params import ConfigError, load_gains, load_vehicle
+from quadctl.state import VehicleState
+
+SPEC = """\
+[campaign]
+seed = 11
+runs = {runs}
+scenario = 3
+duration = 10.5
+gains = ["tuned", "paper"]
+[criteria]
+peak_error_max = 0.05
+[dispersion.mass]
+relative_uniform = 0.2
+[dispersion.inertia]
+relative_uniform = 0.3
+[dispersion.motor_time_constant]
+uniform = [0.0, 0.02]
+[dispersion.position_noise]
+normal = [0.001, 0.0003]
+[dispersion.state_delay]
+uniform = [0.0, 0.004]
+"""
+
+
+def write_spec(tmp_path: Path, runs: int = 8, extra: str = "", name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(SPEC.format(runs=runs) + extra)
+    return path
+
+
+def campaign(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, "campaign", *args], capture_output=True, text=True,
+                          timeout=timeout)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (("seed = 11", "seed = 11\nsead = 3"), "campaign.sead: unknown key"),
+        (("[dispersion.mass]", "[dispersion.mas]"), "dispersion.mas: unknown dispersion"),
+        (("relative_uniform = 0.2", "relative_uniform = 1.5"), "must be in [0, 1)"),
+        (("uniform = [0.0, 0.02]", "uniform = [0.02, 0.0]"), "lo <= hi"),
+        (("[dispersion.position_noise]\nnormal = [0.001, 0.0003]",
+          "[dispersion.position_noise]\nrelative_uniform = 0.1"), "nominally 0"),
+        (("[dispersion.inertia]\nrelative_uniform = 0.3", "[dispersion.inertia]\nuniform = [1, 2]"),
+         "per axis"),
+        (('gains = ["tuned", "paper"]', 'gains = ["tuned", "nope.toml"]'), "nope.toml"),
+        (("scenario = 3", "scenario = 4"), "campaign.scenario"),
+        (("runs = 8", "runs = 0"), "campaign.runs"),
+        (("[criteria]", "[criterion]"), "criterion: unknown key"),
+    ],
+)  # fmt: skip
+def test_a_bad_spec_is_one_line_naming_the_key(tmp_path, edit, words):
+    spec = write_spec(tmp_path)
+    spec.write_text(spec.read_text().replace(*edit))
+    with pytest.raises(ConfigError, match=None) as caught:
+        load_spec(spec)
+    assert words in str(caught.value) and str(spec) in str(caught.value)
+    done = campaign(str(spec), "--out", str(tmp_path / "out"))
+    assert done.returncode == 2 and words in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_draws_are_reproducible_bounded_and_paired(tmp_path):
+    spec = load_spec(write_spec(tmp_path, runs=200))
+    nominal = load_vehicle()
+    draws = [spec.draw(i, nominal) for i in range(200)]
+    assert draws[17] == spec.draw(17, nominal)  # from (seed, index) alone
+    assert draws[17] != draws[18]
+    mass = np.array([d["mass"] for d in draws])
+    assert np.all(np.abs(mass / nominal.mass - 1) <= 0.2) and mass.std() > 0.05 * nominal.mass
+    ix = np.array([d["inertia_x"] for d in draws]) / nominal.inertia[0]
+    iy = np.array([d["inertia_y"] for d in draws]) / nominal.inertia[1]
+    assert np.all(np.abs(ix - 1) <= 0.3) and abs(np.corrcoef(ix, iy)[0, 1]) < 0.25  # own draws
+    noise = np.array([d["position_noise"] for d in draws])
+    assert np.all(np.abs(noise - 0.001) <= 3 * 0.0003 + 1e-15)
+    lag = np.array([d["motor_time_constant"] for d in draws])
+    assert lag.min() >= 0.0 and lag.max() <= 0.02
+    v = dispersed_vehicle(nominal, draws[3])
+    assert v.mass == draws[3]["mass"] and v.motors.time_constant == draws[3]["motor_time_constant"]
+    assert v.inertia == (draws[3]["inertia_x"], draws[3]["inertia_y"], draws[3]["inertia_z"])
+    assert v.thrust_coefficient == nominal.thrust_coefficient  # not dispersed: nominal
+
+
+def test_the_sensor_delays_by_whole_periods_and_adds_seeded_noise():
+    states = [VehicleState(0.002 * k, (k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+              for k in range(10)]  # fmt: skip
+    delayed = _Sensor(Sensing(delay_steps=3))
+    seen = [delayed(s) for s in states]
+    assert [s.position[0] for s in seen] == [0, 0, 0, 0, 1, 2, 3, 4, 5, 6]
+    noisy = [_Sensor(Sensing(position_noise=0.01, seed=4))(states[5]) for _ in range(2)]
+    assert noisy[0] == noisy[1] and noisy[0].position != states[5].position
+    assert noisy[0].velocity == states[5].velocity
+
+
+def test_a_nominal_run_is_todays_simulate():
+    """No dispersion drawn: the campaign's run is the offline run of today, bit for bit."""
+    vehicle, gains = load_vehicle(), load_gains("tuned", 3)
+    today = fly_offline(vehicle, gains, RunSettings(scenario=3, seed=5, duration=2.0))
+    again = fly_offline(vehicle, gains, RunSettings(scenario=3, seed=5, duration=2.0),
+                        plant_vehicle=vehicle, sensing=Sensing())  # fmt: skip
+    a, b = today.recorder.arrays(), again.recorder.arrays()
+    assert np.array_equal(a["position"], b["position"]) and not again.diverged
+
+
+def test_wilson_interval():
+    low, high = wilson(8, 10)
+    assert abs(low - 0.4902) < 1e-4 and abs(high - 0.9433) < 1e-4
+    assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0
+
+
+def test_same_spec_same_table_replays_and_resume_after_sigkill(tmp_path):
+    """Two campaigns of one spec write byte-identical tables; a replayed run is its row; a
+    campaign SIGKILLed mid-way and started again skips what it had and ends with the same
+    table; the summary and the plots are written."""
+    spec = write_spec(tmp_path, runs=10)
+    first, second, killed = (tmp_path / n for n in ("first", "second", "killed"))
+    done = campaign(str(spec), "--out", str(first), "--json")
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads(done.stdout)
+    assert set(summary["gain_sets"]) == {"tuned", "paper"}
+    assert "20/20 runs" in done.stderr  # progress
+    for name in ("peak_error.png", "peak_error_cdf.png", "peak_error_vs_parameters.png"):
+        assert (first / name).stat().st_size > 5000
+    assert campaign(str(spec), "--out", str(second), "--workers", "1").returncode == 0
+    table = (first / "runs.csv").read_bytes()
+    assert table == (second / "runs.csv").read_bytes()
+    rows = list(csv.DictReader((first / "runs.csv").open()))
+    assert [(r["gains"], int(r["run"])) for r in rows] == [
+        (g, i) for g in ("tuned", "paper") for i in range(10)
+    ]
+    tuned = summary["gain_sets"]["tuned"]
+    assert tuned["passed"] == sum(r["passed"] == "true" for r in rows[:10])
+    worst = tuned["worst"][0]
+    replay = subprocess.run(
+        [*CLI, "simulate", "--campaign", str(spec), "--run", str(worst["run"]), "--gains",
+         "tuned", "--json"], capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert replay.returncode == 0, replay.stderr
+    assert json.loads(replay.stdout) == rows[worst["run"]]
+    assert worst["replay"].endswith(f"--run {worst['run']} --gains tuned --json")
+
+    proc = subprocess.Popen([*CLI, "campaign", str(spec), "--out", str(killed), "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            path = killed / "runs.csv"
+            if path.is_file() and path.read_text().count("\n") >= 5:  # header + 4 rows
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+    partial = (killed / "runs.csv").read_text().count("\n") - 1
+    assert 4 <= partial < 20
+    resumed = campaign(str(spec), "--out", str(killed))
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"{partial} of 20 runs already" in resumed.stderr
+    assert (killed / "runs.csv").read_bytes() == table
+
+
+def test_a_campaign_dir_holds_one_campaign(tmp_path):
+    spec = write_spec(tmp_path, runs=2)
+    out = tmp_path / "out"
+    assert campaign(str(spec), "--out", str(out)).returncode == 0
+    spec.write_text(spec.read_text().replace("seed = 11", "seed = 12"))
+    again = campaign(str(spec), "--out", str(out))
+    assert again.returncode == 2 and "another campaign" in again.stderr, again.stderr
+
+
+def test_a_tune_study_resumes_from_its_sqlite_file(tmp_path):
+    """Two trials, then one more in a new session: the study in study.sqlite3 has three,
+    and best_gains.toml flies with --gains."""
+    import optuna
+
+    extra = """
+[tune]
+trials = 2
+runs = 2
+objective = "p95:peak_error_m"
+min_success_rate = 0.5
+[tune.search]
+beta_outer = [1.0, 4.0]
+boundary_outer = [0.1, 1.0]
+"""
+    spec = write_spec(tmp_path, runs=4, extra=extra)
+    out = tmp_path / "tune"
+    first = subprocess.run([*CLI, "tune", str(spec), "--out", str(out), "--json"],
+                           capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert json.loads(first.stdout)["trials"] == 2
+    more = subprocess.run([*CLI, "tune", str(spec), "--out", str(out), "--trials", "1", "--json"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert more.returncode == 0, more.stderr[-2000:]
+    result = json.loads(more.stdout)
+    assert result["trials"] == 3
+    study = optuna.load_study(study_name="quadctl-tune",
+                              storage=f"sqlite:///{out / 'study.sqlite3'}")  # fmt: skip
+    assert len(study.trials) == 3
+    assert study.best_value == pytest.approx(result["objective"])
+    best = load_gains(str(out / "best_gains.toml"), 3)
+    assert best.beta_outer == pytest.approx(result["params"]["beta_outer"])
+    flown = subprocess.run([*CLI, "simulate", "--scenario", "3", "--duration", "1", "--gains",
+                            str(out / "best_gains.toml"), "--json"],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert flown.returncode == 0, flown.stderr
+    # a trial's run replays from its own campaign directory's gains file
+    trial_rows = list(csv.DictReader((out / "trials" / "0" / "runs.csv").open()))
+    assert len(trial_rows) == 2
+    assert fly_run(str(spec), "tuned", 0)["run"] == "0"
