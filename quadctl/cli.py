@@ -75,10 +75,20 @@ def add_scenario(
 def add_gains(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--gains",
-        default="tuned",
         metavar="paper|tuned|FILE",
         help="controller gains: 'paper' = Table 2 for the scenario's case, "
-        "'tuned' = quadctl's set (default), or a TOML file",
+        "'tuned' = quadctl's set (default), or a TOML file; with --controller pid|se3 a "
+        "TOML file of that law's (default quadctl/data/gains_<law>.toml)",
+    )
+
+
+def add_controller(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--controller",
+        default="bsmc",
+        metavar="bsmc|pid|se3",
+        help="the control law: bsmc, the paper's cascade (default); pid, a PX4-style "
+        "cascade; se3, Lee et al.'s geometric controller",
     )
 
 
@@ -104,6 +114,7 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     )
     add_vehicle_file(p, alias=True)
     add_gains(p)
+    add_controller(p)
     add_substeps(p)
     p.add_argument("--out", metavar="DIR", help="write record.npz and plots here")
     p.add_argument(
@@ -112,11 +123,15 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
 
 
 def load_flight_params(args):
-    from quadctl.params import load_gains, load_vehicle
+    """The vehicle and the gains of --controller (default bsmc: --gains, default tuned)."""
+    from quadctl.control.laws import BSMC, load_law_gains_of
+    from quadctl.params import load_vehicle
 
     vehicle = load_vehicle(args.vehicle_file)
-    gains = load_gains(args.gains, case=args.scenario)
-    return vehicle, gains
+    law = getattr(args, "controller", BSMC)
+    if law == BSMC:
+        args.gains = args.gains or "tuned"
+    return vehicle, load_law_gains_of(law, args.gains, args.scenario)
 
 
 def progress_printer(label: str):
@@ -163,25 +178,27 @@ def cmd_simulate(args) -> int:
         return replay(args)
     if args.run is not None:
         raise UsageError("--run replays a run of a --campaign SPEC.toml")
-    args.gains = args.gains or "tuned"
+    from quadctl.control.laws import build_law
 
     vehicle, gains = load_flight_params(args)
+    law = build_law(args.controller, vehicle, gains)
     settings = RunSettings(args.scenario, args.seed, args.duration, args.substeps)
-    result = fly_offline(vehicle, gains, settings, progress_printer("simulate"))
+    result = fly_offline(vehicle, None, settings, progress_printer("simulate"), law=law)
     if args.out:
         result.recorder.save(
             args.out,
             scenario=args.scenario,
             seed=args.seed,
-            gains=args.gains,
+            gains=args.gains or "shipped",
+            controller=args.controller,
             dt=1.0 / gains.control_rate,
             source="simulate",
         )
         plots = draw_report(args.out)
         print(f"record and {len(plots)} plots written to {args.out}", file=sys.stderr)
     header = (
-        f"scenario {args.scenario}, seed {args.seed}, gains {args.gains}, "
-        f"{args.duration:g} s offline at {gains.control_rate:g} Hz"
+        f"scenario {args.scenario}, seed {args.seed}, controller {args.controller}, gains "
+        f"{args.gains or 'shipped'}, {args.duration:g} s offline at {gains.control_rate:g} Hz"
     )
     emit_metrics(result.metrics, args.json, header)
     return 0

@@ -34,6 +34,11 @@ def _check(rule, text: str) -> dict:
     return {"rule": rule, "text": text}
 
 
+#: Field metadata for the gains of the laws of `quadctl.control` (their own dataclasses).
+POSITIVE = _check(_positive, "must be > 0")
+NON_NEGATIVE = _check(_non_negative, "must be >= 0")
+
+
 @dataclass(frozen=True)
 class MotorParams:
     omega_min: float = field(default=0.0, metadata=_check(_non_negative, "must be >= 0"))
@@ -206,6 +211,17 @@ def load_vehicle(path: Path | str | None = None) -> VehicleParams:
     """The vehicle of `path`, or Table 1 (the shipped default) when `path` is None."""
     table, where = _read_toml(path if path is not None else _shipped("vehicle_default.toml"))
     return _build(VehicleParams, table, where)
+
+
+def load_law_gains(cls, path: Path | str):
+    """A law's gains dataclass `cls` from a TOML file, as strictly as every other file."""
+    table, where = _read_toml(path)
+    return _build(cls, table, where)
+
+
+def shipped(name: str) -> Path:
+    """A file shipped in quadctl/data/."""
+    return _shipped(name)
 
 
 GAIN_PRESETS = ("paper", "tuned")

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from quadctl.cli import (
     UsageError,
+    add_controller,
     add_gains,
     add_scenario,
     add_substeps,
@@ -558,6 +559,7 @@ def _controller_settings(args, i: int, name: str):
         volume=args.flight_volume or DEFAULT_VOLUME,
         on_ground=args.on_ground,
         separation=args.separation or DEFAULT_THRESHOLD_M,
+        law=args.controller,
     )
 
 
@@ -623,8 +625,8 @@ def _finish_controllers(daemons, names: list[str], args, gains) -> None:
         if args.out and len(daemon.recorder):
             out = Path(args.out) / name if fleet else Path(args.out)
             daemon.recorder.save(
-                str(out), scenario=args.scenario, gains=args.gains, dt=daemon.dt,
-                source="controller",
+                str(out), scenario=args.scenario, gains=args.gains or "shipped",
+                controller=args.controller, dt=daemon.dt, source="controller",
             )  # fmt: skip
             print(f"{daemon.tag}: record written to {out}", file=sys.stderr, flush=True)
         metrics = daemon.metrics()
@@ -641,7 +643,8 @@ def _finish_controllers(daemons, names: list[str], args, gains) -> None:
             continue
         header = (
             f"{daemon.steps * daemon.dt:g} s over MAVLink ({mode}) at {gains.control_rate:g} Hz, "
-            f"trajectory {args.trajectory}, gains {args.gains}"
+            f"trajectory {args.trajectory}, controller {args.controller}, gains "
+            f"{args.gains or 'shipped'}"
         )
         emit_metrics(metrics, args.json, f"{name}: {header}" if fleet else header)
 
@@ -692,6 +695,7 @@ def _add_controller(sub) -> None:
         "paper's helix starting at the first state's time",
     )
     add_gains(p)
+    add_controller(p)
     add_scenario(p, "selects the gains case; the plant carries the disturbances")
     add_vehicle_file(p)
     p.add_argument(
@@ -825,6 +829,7 @@ def _add_up(sub) -> None:
         "it flies more vehicles in real time, see the README), or a process each",
     )
     add_gains(p)
+    add_controller(p)
     add_vehicle_file(p)
     p.add_argument(
         "--trajectory",

@@ -207,8 +207,9 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         args.gcs,
         "--trajectory",
         args.trajectory,
-        "--gains",
-        args.gains,
+        "--controller",
+        args.controller,
+        *(["--gains", args.gains] if args.gains else []),
         "--tlog",
         str(out / TLOG_FILE),
         "--out",
@@ -481,7 +482,8 @@ def fly_up(args) -> int:
     mode = f"real time x{args.speed_factor or 1.0:g}" if realtime(args) else "lockstep"
     flown = "until stopped" if args.duration is None else f"{args.duration:g} s"
     header = (
-        f"scenario {args.scenario}, seed {args.seed}, gains {args.gains}, "
+        f"scenario {args.scenario}, seed {args.seed}, controller {args.controller}, gains "
+        f"{args.gains or 'shipped'}, "
         f"{flown} over MAVLink ({mode}), trajectory {args.trajectory}"
     )
     if interrupted:

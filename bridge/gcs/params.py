@@ -119,8 +119,13 @@ class ParameterStore:
             self.values = load(self.path)
 
     def apply(self, fc) -> None:
+        """The loaded values onto a new flight; one it cannot take (a gain of the paper's
+        law while another flies) is said as a notice and left out."""
         for name, value in self.values.items():
-            BY_NAME[name].set(fc, value)
+            try:
+                BY_NAME[name].set(fc, value)
+            except ValueError as exc:
+                fc.notices.append(("params", f"{name} = {value:g} not applied: {exc}"))
 
     def set(self, fc, name: str, value: float) -> str | None:
         """Set `name` to `value` on `fc`: None, or why not (nothing changes then)."""

@@ -89,8 +89,8 @@ def fly_run(spec_path: str, gains: str, index: int) -> dict[str, str]:
     nominal = _nominal(None)
     drawn = spec.draw(index, nominal)
     seconds = drawn.get("state_delay", 0.0)
-    gains_set = spec.gains_of(gains)
-    dt = 1.0 / gains_set.control_rate
+    law = spec.law_of(gains, nominal)
+    dt = law.dt
     sensing = Sensing(
         position_noise=drawn.get("position_noise", 0.0),
         velocity_noise=drawn.get("velocity_noise", 0.0),
@@ -108,8 +108,8 @@ def fly_run(spec_path: str, gains: str, index: int) -> dict[str, str]:
         disturbance_correlation=drawn.get("disturbance_correlation", 1.0),
     )
     result = fly_offline(
-        nominal, gains_set, settings, plant_vehicle=dispersed_vehicle(nominal, drawn),
-        sensing=sensing, observe=False,
+        nominal, None, settings, plant_vehicle=dispersed_vehicle(nominal, drawn),
+        sensing=sensing, law=law,
     )  # fmt: skip
     m = result.metrics
     row: dict = {"gains": gains, "run": index}
@@ -152,8 +152,8 @@ def fingerprint(spec: CampaignSpec) -> str:
     table.pop("tune", None)
     h = hashlib.sha256(json.dumps(table, sort_keys=True).encode())
     for name in spec.gains:
-        resolved = spec.resolve(name)
-        if resolved not in ("paper", "tuned"):
+        _law, resolved = spec.controller_of(name)
+        if resolved is not None and resolved not in ("paper", "tuned"):
             h.update(Path(resolved).read_bytes())
     return h.hexdigest()
 

@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadctl.params import ConfigError, Gains, VehicleParams, load_gains
+from quadctl.control.laws import BSMC, law_names, make_law
+from quadctl.params import ConfigError, VehicleParams
 
 #: name → (what it disperses, whether it is per axis, whether an absolute value is allowed)
 DISPERSIONS: dict[str, tuple[str, bool, bool]] = {
@@ -113,10 +114,21 @@ class CampaignSpec:
     dispersions: tuple[Dispersion, ...] = ()
     tune: dict = field(default_factory=dict)  # the [tune] table, checked by quadctl.campaign.tune
 
-    def gains_of(self, name: str) -> Gains:
-        """The gain set `name` for the spec's scenario (a preset, or a path relative to
-        the spec's folder)."""
-        return load_gains(self.resolve(name), self.scenario)
+    def law_of(self, name: str, vehicle: VehicleParams, observe: bool = False):
+        """The control law of gain set `name`: the paper's with a preset or a gains file
+        (a path relative to the spec's folder), or another law by its name alone (its
+        shipped gains) or as NAME:FILE (`quadctl.control.laws`)."""
+        controller, gains = self.controller_of(name)
+        return make_law(controller, vehicle, gains, self.scenario, observe)
+
+    def controller_of(self, name: str) -> tuple[str, str | None]:
+        """(law, its gains argument) of gain set `name`."""
+        head, colon, tail = name.partition(":")
+        if colon and head in law_names():
+            return head, self.resolve(tail)
+        if name in law_names() and name != BSMC:
+            return name, None
+        return BSMC, self.resolve(name)
 
     def resolve(self, name: str) -> str:
         if name in ("paper", "tuned"):
@@ -287,7 +299,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     )
     for name in spec.gains:  # a gain set that cannot load is the spec's error, said now
         try:
-            spec.gains_of(name)
+            spec.law_of(name, VehicleParams())
         except ConfigError as exc:
             raise ConfigError(f"{where}: campaign.gains: {name}: {exc}") from None
     return spec

@@ -28,6 +28,26 @@ from quadctl.params import Gains, VehicleParams
 from quadctl.state import Reference, VehicleState
 
 
+def tilt_guard(
+    e1: float, e2: float, e3: float, min_vertical: float, tan_tilt: float, max_accel: float
+) -> tuple[float, float, float, bool]:
+    """A demanded acceleration (world, gravity included) kept flyable: vertical part in
+    [min_vertical, max_accel], the horizontal part scaled into the tilt cone and into
+    ‖a‖ ≤ max_accel — vertical first, as PX4's position controller; and whether it had to
+    be. Every law of `quadctl.control` asks its thrust vector through it."""
+    limited = False
+    if e3 < min_vertical:
+        e3, limited = min_vertical, True
+    horizontal = math.hypot(e1, e2)
+    cone = e3 * tan_tilt
+    if e3 > max_accel:
+        e3, limited = max_accel, True
+    cone = min(cone, math.sqrt(max(0.0, max_accel**2 - e3 * e3)))
+    if horizontal > cone:
+        e1, e2, limited = e1 * cone / horizontal, e2 * cone / horizontal, True
+    return e1, e2, e3, limited
+
+
 class PositionController:
     """ISMC: (state, reference) → desired roll, pitch, yaw and total thrust u_th."""
 
@@ -96,19 +116,10 @@ class PositionController:
             e[i] = a1 * pe[i] + a2 * ve[i] + ad[i] + self._drag[i] * vel[i] + beta * sgn(si, width)
         e[2] += self.vehicle.gravity
         self.surface = (s[0], s[1], s[2])
-        e1, e2, e3 = e
         # Tilt guard (see module docstring); inactive while the demand is inside the cone.
-        limited = False
-        if e3 < self._min_vertical:
-            e3, limited = self._min_vertical, True
-        horizontal = math.hypot(e1, e2)
-        cone = e3 * self._tan_tilt
-        if e3 > self._max_accel:
-            e3, limited = self._max_accel, True
-        cone = min(cone, math.sqrt(max(0.0, self._max_accel**2 - e3 * e3)))
-        if horizontal > cone:
-            e1, e2, limited = e1 * cone / horizontal, e2 * cone / horizontal, True
-        self.limited = limited
+        e1, e2, e3, self.limited = tilt_guard(
+            e[0], e[1], e[2], self._min_vertical, self._tan_tilt, self._max_accel
+        )
         psi = ref.yaw
         sp, cp = math.sin(psi), math.cos(psi)
         norm = math.sqrt(e1 * e1 + e2 * e2 + e3 * e3)

@@ -25,7 +25,8 @@ from dataclasses import dataclass, replace
 from bridge.mavlink import COMMAND_TIMEOUT_S
 from bridge.schemas import DEFAULT_VOLUME, FlightVolume
 from plant.dynamics import state_vector
-from quadctl.control import CascadedController, ControlOutput
+from quadctl.control import ControlOutput
+from quadctl.control.laws import BSMC, build_law
 from quadctl.flight.estimator import (
     ESTIMATOR_SOURCES,
     AccelerometerCheck,
@@ -84,12 +85,14 @@ class FlightComputer:
         lockstep: bool = True,
         estimator: EstimatorSettings | None = None,
         on_ground: bool = False,
+        law: str = BSMC,
     ):
         if initial not in INITIAL_TRAJECTORIES:
             raise ValueError(f"unknown trajectory {initial!r}")
         self.vehicle, self.gains, self.initial = vehicle, gains, initial
         self.volume, self.lockstep = volume, lockstep
-        self.law = CascadedController(vehicle, gains)
+        self.law_name = law  # gains: that law's (`quadctl.control.laws`)
+        self.law = build_law(law, vehicle, gains)
         self.dt = self.law.dt
         self.history = CommandHistory()
         self.predictor = StatePredictor(vehicle, self.dt)
@@ -146,11 +149,14 @@ class FlightComputer:
         self._cruise = value
 
     def set_gains(self, gains: Gains) -> None:
-        """New gains from the next step on, bumplessly (`CascadedController.set_gains`)."""
+        """New gains from the next step on, bumplessly (`CascadedController.set_gains`);
+        the paper's law only (ValueError for another: its gains are its TOML's)."""
+        if self.law_name != BSMC:
+            raise ValueError(f"the {self.law_name} law flies the gains of its TOML file")
         if self.seen is not None and self.reference is not None:
             self.law.set_gains(gains, self.seen, self.reference)
         else:
-            self.law = CascadedController(self.vehicle, gains)
+            self.law = build_law(BSMC, self.vehicle, gains)
         self.gains = gains
 
     @property

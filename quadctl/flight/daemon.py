@@ -98,6 +98,7 @@ class ControllerSettings:
     volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
     on_ground: bool = False  # start disarmed on the ground, waiting for a GCS or zenoh
     separation: float = DEFAULT_THRESHOLD_M  # a fleet: closer than this to another is said
+    law: str = "bsmc"  # the control law (`quadctl.control.laws`); the gains are its
 
 
 class ControllerDaemon:
@@ -193,8 +194,9 @@ class ControllerDaemon:
     def _new_flight(self, vehicle: VehicleParams, gains: Gains) -> FlightComputer:
         cfg = self.cfg
         fc = FlightComputer(
-            vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator, cfg.on_ground
-        )
+            vehicle, gains, cfg.trajectory, cfg.volume, cfg.lockstep, cfg.estimator, cfg.on_ground,
+            cfg.law,
+        )  # fmt: skip
         self.params.apply(fc)
         monitor = self.monitor
         fc.plan_check = monitor.conflict_error if monitor is not None else None
@@ -640,7 +642,7 @@ class ControllerDaemon:
         mode = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speed_factor:g}"
         print(
             f"{self.tag}: plant {self.plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
-            f"{1.0 / self.dt:g} Hz, {mode}, trajectory {self.cfg.trajectory}",
+            f"{1.0 / self.dt:g} Hz, {mode}, trajectory {self.cfg.trajectory}, law {self.cfg.law}",
             file=sys.stderr,
             flush=True,
         )

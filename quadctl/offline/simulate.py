@@ -106,14 +106,17 @@ def fly_offline(
     plant_vehicle: VehicleParams | None = None,
     sensing: Sensing = PERFECT,
     observe: bool = True,
+    law=None,
 ) -> RunResult:
     """Fly the helix of section IV from rest at the origin; `progress(t, duration)` is
     called once per simulated second. The controller is built for `vehicle`; the plant
     flies `plant_vehicle` (default the same: a campaign's dispersed vehicle otherwise) and
     the controller sees its state through `sensing`. A run that diverges (position error
     beyond `DIVERGED_M`, or a state no longer finite) stops there, `diverged` set.
-    `observe` False skips the disturbance observer (passive: the flight is the same)."""
-    controller = CascadedController(vehicle, gains, observe)
+    `observe` False skips the disturbance observer (passive: the flight is the same).
+    `law`: another control law to fly (`quadctl.control.laws.make_law`) instead of the
+    paper's with `gains`."""
+    controller = law if law is not None else CascadedController(vehicle, gains, observe)
     dt = controller.dt
     plant = Quadrotor(plant_vehicle or vehicle, dt, settings.substeps)
     disturbance = for_scenario(

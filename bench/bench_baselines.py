@@ -1,0 +1,50 @@
+"""The laws side by side (issue 12): the paper's BSMC/ISMC (tuned gains, and the paper's
+own), the PX4-style PID cascade and the SE(3) controller, each on scenarios I–III with
+the same seed, 30 s offline.
+
+    python bench/bench_baselines.py [--seed 0]
+
+Per law and scenario: settle time, z overshoot, RMS and peak error (worst axis, after
+10 s), time at a motor limit, ∫‖τ‖ dt, ∫u_th dt and the chattering (RMS of the torque
+above 5 Hz). The robustness under dispersions: `quadctl campaign campaigns/compare.toml`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from quadctl.control.laws import make_law
+from quadctl.offline.metrics import effort_metrics
+from quadctl.offline.simulate import RunSettings, fly_offline
+from quadctl.params import load_vehicle
+
+LAWS = (("bsmc", "tuned"), ("bsmc", "paper"), ("pid", None), ("se3", None))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    vehicle = load_vehicle()
+    print("| law | scenario | settle s | overshoot z | RMS mm | peak mm | at limit s | "
+          "∫‖τ‖ N m s | ∫u_th N s | chattering N m |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, gains in LAWS:
+        for scenario in (1, 2, 3):
+            law = make_law(name, vehicle, gains, scenario)
+            result = fly_offline(vehicle, None, RunSettings(scenario, args.seed), law=law)
+            m = result.metrics
+            e = effort_metrics(result.recorder.arrays(), law.dt)
+            settle = "never" if m["settle_time_s"] is None else f"{m['settle_time_s']:.2f}"
+            label = f"{name} ({gains})" if gains else name
+            print(
+                f"| {label} | {'I' * scenario} | {settle} | {100 * m['overshoot_z']:.1f} % | "
+                f"{1e3 * max(m['rms_error_m']):.2f} | {1e3 * max(m['peak_error_m']):.2f} | "
+                f"{m['motor_saturation_s']:.2f} | {e['torque_effort_Nms']:.3f} | "
+                f"{e['thrust_effort_Ns']:.1f} | {e['chattering_Nm']:.5f} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()

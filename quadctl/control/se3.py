@@ -1,0 +1,116 @@
+"""Geometric tracking on SE(3): Lee, Leok and McClamroch (CDC 2010), as RotorPy flies it.
+
+With e₃ = z up (ENU), R = R(η) body → world, Ω the body rates:
+
+    e_x = p − p^d,  e_v = v − v^d
+    F^d = m (−k_x e_x − k_v e_v + g e₃ + p̈^d)                   (Lee (12), guarded)
+    b₃^d = F^d/‖F^d‖,  b₁^c = (cos ψ^d, sin ψ^d, 0)
+    b₂^d = b₃^d × b₁^c / ‖·‖,  R^d = [b₂^d × b₃^d, b₂^d, b₃^d]
+    f = F^d · R e₃                                              (Lee (15))
+    e_R = ½ (R^dᵀ R − Rᵀ R^d)^∨,  e_Ω = Ω − Rᵀ R^d Ω^d
+    M = J (−k_R e_R − k_Ω e_Ω) + Ω × J Ω                        (Lee (16), Ω^d = 0)
+
+The reference carries no jerk, so Ω^d = 0 (its yaw rate aside, which is small on every
+path flown here); F^d goes through the same tilt and thrust guard as the other laws
+(`quadctl.control.position.tilt_guard`), the motors through the same mixer. Gains are
+accelerations per error (k_x in 1/s², k_v, k_Ω in 1/s, k_R in 1/s²): scaled by m and J.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from quadctl.airframe import Mixer
+from quadctl.control.cascade import ControlOutput
+from quadctl.control.position import tilt_guard
+from quadctl.params import POSITIVE, VehicleParams
+from quadctl.state import Reference, VehicleState, rotation
+
+NAME = "se3"
+
+
+@dataclass(frozen=True)
+class Se3Gains:
+    """Lee et al.'s four gains (as accelerations), the guard and the rate."""
+
+    k_x: float = field(default=36.0, metadata=POSITIVE)  # 1/s², position
+    k_v: float = field(default=12.0, metadata=POSITIVE)  # 1/s, velocity
+    k_R: float = field(default=400.0, metadata=POSITIVE)  # 1/s², attitude
+    k_Omega: float = field(default=40.0, metadata=POSITIVE)  # 1/s, body rates
+    max_tilt_deg: float = field(default=65.0, metadata=POSITIVE)
+    max_thrust_fraction: float = field(default=1.0, metadata=POSITIVE)
+    control_rate: float = field(default=500.0, metadata=POSITIVE)
+
+
+GAINS = Se3Gains
+
+
+class Se3Controller:
+    """reset(state, ref), step(state, ref) → ControlOutput."""
+
+    def __init__(self, vehicle: VehicleParams, gains: Se3Gains):
+        self.vehicle, self.gains = vehicle, gains
+        self.dt = 1.0 / gains.control_rate
+        self.mixer = Mixer(vehicle)
+        self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
+        self._max_accel = gains.max_thrust_fraction * vehicle.max_thrust / vehicle.mass
+
+    def reset(self, state: VehicleState, ref: Reference) -> None:
+        """Nothing to integrate: the law is static."""
+
+    def sliding(self, out: ControlOutput) -> None:
+        """No sliding variables."""
+        return None
+
+    def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
+        g, veh = self.gains, self.vehicle
+        m = veh.mass
+        p, v, pd, vd, ad = (
+            state.position,
+            state.velocity,
+            ref.position,
+            ref.velocity,
+            ref.acceleration,
+        )
+        a = [-g.k_x * (p[i] - pd[i]) - g.k_v * (v[i] - vd[i]) + ad[i] for i in range(3)]
+        a[2] += veh.gravity
+        a1, a2, a3, _ = tilt_guard(a[0], a[1], a[2], 0.1 * veh.gravity, self._tan_tilt,
+                                   self._max_accel)  # fmt: skip
+        norm = math.sqrt(a1 * a1 + a2 * a2 + a3 * a3)
+        b3 = (a1 / norm, a2 / norm, a3 / norm)
+        c1 = (math.cos(ref.yaw), math.sin(ref.yaw), 0.0)
+        b2 = _unit(_cross(b3, c1))
+        b1 = _cross(b2, b3)
+        rd = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+        r = rotation(state.attitude)
+        thrust = m * (a1 * r[0][2] + a2 * r[1][2] + a3 * r[2][2])  # F^d · R e₃
+        # e_R = ½ vee(R_dᵀ R − Rᵀ R_d): the skew part of E = R_dᵀ R
+        e = [[sum(rd[k][i] * r[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+        e_r = (0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1]))
+        jx, jy, jz = veh.inertia
+        wx, wy, wz = state.rates
+        torque = (
+            jx * (-g.k_R * e_r[0] - g.k_Omega * wx) + (jz - jy) * wy * wz,
+            jy * (-g.k_R * e_r[1] - g.k_Omega * wy) + (jx - jz) * wz * wx,
+            jz * (-g.k_R * e_r[2] - g.k_Omega * wz) + (jy - jx) * wx * wy,
+        )
+        omega = self.mixer.mix(thrust, *torque)
+        attitude_d = (
+            math.atan2(rd[2][1], rd[2][2]),
+            -math.asin(max(-1.0, min(1.0, rd[2][0]))),
+            math.atan2(rd[1][0], rd[0][0]),
+        )
+        return ControlOutput(omega, thrust, torque, attitude_d, self.mixer.saturated)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit(a):
+    n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
+LAW = Se3Controller
