@@ -37,6 +37,10 @@ def main() -> None:
             e = effort_metrics(result.recorder.arrays(), law.dt)
             settle = "never" if m["settle_time_s"] is None else f"{m['settle_time_s']:.2f}"
             label = f"{name} ({gains})" if gains else name
+            if result.diverged:
+                t = len(result.recorder) * law.dt
+                print(f"| {label} | {'I' * scenario} | diverged at t = {t:.1f} s |" + " |" * 7)
+                continue
             print(
                 f"| {label} | {'I' * scenario} | {settle} | {100 * m['overshoot_z']:.1f} % | "
                 f"{1e3 * max(m['rms_error_m']):.2f} | {1e3 * max(m['peak_error_m']):.2f} | "

@@ -233,3 +233,21 @@ boundary_outer = [0.1, 1.0]
     trial_rows = list(csv.DictReader((out / "trials" / "0" / "runs.csv").open()))
     assert len(trial_rows) == 2
     assert fly_run(str(spec), "tuned", 0)["run"] == "0"
+
+
+def test_a_campaign_compares_laws(tmp_path):
+    """Gain sets naming other laws (`pid`, `se3:FILE`) fly them on the same drawn vehicles;
+    a replay of a baseline's run is its row."""
+    se3 = tmp_path / "se3.toml"
+    se3.write_text((Path(__file__).parents[1] / "quadctl/data/gains_se3.toml").read_text())
+    spec = write_spec(tmp_path, runs=2)
+    laws = 'gains = ["tuned", "pid", "se3:se3.toml"]'
+    spec.write_text(spec.read_text().replace('gains = ["tuned", "paper"]', laws))
+    out = tmp_path / "out"
+    done = campaign(str(spec), "--out", str(out), "--workers", "1")
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = list(csv.DictReader((out / "runs.csv").open()))
+    assert [r["gains"] for r in rows] == ["tuned"] * 2 + ["pid"] * 2 + ["se3:se3.toml"] * 2
+    assert rows[0]["mass"] == rows[2]["mass"] == rows[4]["mass"]  # the same vehicles
+    assert rows[0]["peak_error_m_x"] != rows[2]["peak_error_m_x"]  # different laws
+    assert fly_run(str(spec), "se3:se3.toml", 1) == rows[5]

@@ -45,9 +45,9 @@ class DisturbanceObserver:
         model = self.model
         x1 = state_vector(state)
         last = self._last
-        if last is not None:
-            t0, x0, f0 = last
-            dt = elapsed(state.t, t0, self.period)
+        dt = 0.0 if last is None else elapsed(state.t, last[0], self.period)
+        if dt > 0.0:  # (a state seen again, as a delayed sensor gives, tells nothing new)
+            _, x0, f0 = last
             k = min(1.0, dt / self.time_constant)
             o, i = self.outer, self.inner
             self.outer = (

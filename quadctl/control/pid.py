@@ -90,7 +90,7 @@ class PidController:
         dt = elapsed(state.t, None if last is None else last.t, self.dt)
         self._last = state
         k = min(1.0, dt / g.derivative_time_constant)
-        if last is not None:  # the measurement's derivatives, low-passed
+        if last is not None and dt > 0.0:  # the measurement's derivatives, low-passed
             for i in range(3):
                 acc = (state.velocity[i] - last.velocity[i]) / dt
                 self.acceleration[i] += k * (acc - self.acceleration[i])

@@ -129,8 +129,9 @@ CHATTER_CUTOFF_HZ = 5.0  # the torque above this is chattering
 
 def effort_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     """What the control costs, for comparing laws (not part of SPEC §3's set):
-    ∫‖τ‖ dt (N m s), ∫u_th dt (N s), and the chattering — the RMS of the torque's part
-    above `CHATTER_CUTOFF_HZ` (N m, the torque minus its first-order low-pass)."""
+    ∫‖τ‖ dt (N m s), ∫u_th dt (N s), and the chattering — the RMS over t ≥ 10 s (the
+    take-off left out) of the torque's part above `CHATTER_CUTOFF_HZ` (N m, the torque
+    minus its first-order low-pass)."""
     torque, thrust = rec["torque"], rec["thrust"]
     k = min(1.0, 2.0 * np.pi * CHATTER_CUTOFF_HZ * dt)
     low = np.empty_like(torque)
@@ -138,9 +139,11 @@ def effort_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     for i, row in enumerate(torque):
         acc += k * (row - acc)
         low[i] = acc
-    high = torque - low
+    high = (torque - low)[rec["t"] >= STEADY_STATE_FROM_S - 1e-9]
     return {
         "torque_effort_Nms": float(np.sum(np.linalg.norm(torque, axis=1)) * dt),
         "thrust_effort_Ns": float(np.sum(thrust) * dt),
-        "chattering_Nm": float(np.sqrt(np.mean(np.sum(high * high, axis=1)))),
+        "chattering_Nm": float(np.sqrt(np.mean(np.sum(high * high, axis=1))))
+        if len(high)
+        else None,
     }
