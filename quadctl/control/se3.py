@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 from quadctl.airframe import Mixer
 from quadctl.control.cascade import ControlOutput
+from quadctl.control.geometry import desired_rotation
 from quadctl.control.position import tilt_guard
 from quadctl.params import POSITIVE, VehicleParams
 from quadctl.state import Reference, VehicleState, rotation
@@ -77,12 +78,7 @@ class Se3Controller:
         a[2] += veh.gravity
         a1, a2, a3, _ = tilt_guard(a[0], a[1], a[2], 0.1 * veh.gravity, self._tan_tilt,
                                    self._max_accel)  # fmt: skip
-        norm = math.sqrt(a1 * a1 + a2 * a2 + a3 * a3)
-        b3 = (a1 / norm, a2 / norm, a3 / norm)
-        c1 = (math.cos(ref.yaw), math.sin(ref.yaw), 0.0)
-        b2 = _unit(_cross(b3, c1))
-        b1 = _cross(b2, b3)
-        rd = ((b1[0], b2[0], b3[0]), (b1[1], b2[1], b3[1]), (b1[2], b2[2], b3[2]))
+        rd = desired_rotation((a1, a2, a3), ref.yaw)
         r = rotation(state.attitude)
         thrust = m * (a1 * r[0][2] + a2 * r[1][2] + a3 * r[2][2])  # F^d · R e₃
         # e_R = ½ vee(R_dᵀ R − Rᵀ R_d): the skew part of E = R_dᵀ R
@@ -102,15 +98,6 @@ class Se3Controller:
             math.atan2(rd[1][0], rd[0][0]),
         )
         return ControlOutput(omega, thrust, torque, attitude_d, self.mixer.saturated)
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _unit(a):
-    n = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
-    return (a[0] / n, a[1] / n, a[2] / n)
 
 
 LAW = Se3Controller
