@@ -503,17 +503,16 @@ def _fleet_names(args) -> list[str]:
 
 
 def _plant_url(args, i: int) -> str:
-    """Vehicle i's plant link: --plant (its port + i for the i-th vehicle), or
-    udpout:127.0.0.1:4560 + instance + i."""
+    """Vehicle i's plant link: --plant's port + i (`plant.daemon.fleet_url`, as the fleet
+    plant numbers its endpoints), or udpout:127.0.0.1:4560 + instance + i."""
+    from plant.daemon import fleet_url
+
     if args.plant is None:
         return f"udpout:127.0.0.1:{PLANT_PORT + args.instance + i}"
-    if i == 0:
-        return args.plant
-    head, _, port = args.plant.rpartition(":")
-    if not port.isdigit():
-        raise UsageError(f"--plant {args.plant}: with --vehicles N give SCHEME:HOST:PORT "
-                         "(vehicle i on PORT + i)")  # fmt: skip
-    return f"{head}:{int(port) + i}"
+    try:
+        return fleet_url(args.plant, i)
+    except ValueError as exc:
+        raise UsageError(f"--plant {exc}") from None
 
 
 def _open_vehicle_links(args, i: int, name: str, links: list) -> tuple:

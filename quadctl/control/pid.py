@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 
 from quadctl.airframe import Mixer
 from quadctl.control.cascade import ControlOutput
-from quadctl.control.geometry import desired_rotation, quaternion_of
-from quadctl.control.position import tilt_guard
+from quadctl.control.geometry import ThrustVector, euler_of, quaternion_of
 from quadctl.params import NON_NEGATIVE, POSITIVE, Vec3, VehicleParams
-from quadctl.state import Reference, VehicleState, elapsed, rotation
+from quadctl.state import Reference, VehicleState, elapsed
 
 NAME = "pid"
 
@@ -66,8 +65,7 @@ class PidController:
         self.vehicle, self.gains = vehicle, gains
         self.dt = 1.0 / gains.control_rate
         self.mixer = Mixer(vehicle)
-        self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
-        self._max_accel = gains.max_thrust_fraction * vehicle.max_thrust / vehicle.mass
+        self.thrust_vector = ThrustVector(vehicle, gains.max_tilt_deg, gains.max_thrust_fraction)
         self.reset_integrators()
 
     def reset_integrators(self) -> None:
@@ -115,11 +113,7 @@ class PidController:
             a[i] = (g.velocity_p[i] * e + g.velocity_i[i] * self.velocity_integral[i]
                     - g.velocity_d[i] * self.acceleration[i] + ref.acceleration[i])  # fmt: skip
         a[2] += veh.gravity
-        a1, a2, a3, self.limited = tilt_guard(a[0], a[1], a[2], 0.1 * veh.gravity,
-                                              self._tan_tilt, self._max_accel)  # fmt: skip
-        r = rotation(state.attitude)
-        thrust = veh.mass * (a1 * r[0][2] + a2 * r[1][2] + a3 * r[2][2])
-        rd = desired_rotation((a1, a2, a3), ref.yaw)
+        thrust, rd, r, self.limited = self.thrust_vector.command(a, ref.yaw, state.attitude)
         # attitude P on the quaternion of Rᵀ R^d (body frame)
         e = [[sum(r[k][i] * rd[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
         w, x, y, z = quaternion_of(e)
@@ -141,9 +135,10 @@ class PidController:
         jx, jy, jz = veh.inertia
         torque = (jx * alpha[0], jy * alpha[1], jz * alpha[2])
         omega = self.mixer.mix(thrust, *torque)
-        attitude_d = (math.atan2(rd[2][1], rd[2][2]), -math.asin(max(-1.0, min(1.0, rd[2][0]))),
-                      ref.yaw)  # fmt: skip
-        return ControlOutput(omega, thrust, torque, attitude_d, self.mixer.saturated)
+        roll_d, pitch_d, _ = euler_of(rd)
+        return ControlOutput(
+            omega, thrust, torque, (roll_d, pitch_d, ref.yaw), self.mixer.saturated
+        )
 
 
 LAW = PidController

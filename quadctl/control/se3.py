@@ -12,21 +12,19 @@ With e₃ = z up (ENU), R = R(η) body → world, Ω the body rates:
 
 The reference carries no jerk, so Ω^d = 0 (its yaw rate aside, which is small on every
 path flown here); F^d goes through the same tilt and thrust guard as the other laws
-(`quadctl.control.position.tilt_guard`), the motors through the same mixer. Gains are
+(`quadctl.control.geometry.ThrustVector`), the motors through the same mixer. Gains are
 accelerations per error (k_x in 1/s², k_v, k_Ω in 1/s, k_R in 1/s²): scaled by m and J.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from quadctl.airframe import Mixer
 from quadctl.control.cascade import ControlOutput
-from quadctl.control.geometry import desired_rotation
-from quadctl.control.position import tilt_guard
+from quadctl.control.geometry import ThrustVector, euler_of
 from quadctl.params import POSITIVE, VehicleParams
-from quadctl.state import Reference, VehicleState, rotation
+from quadctl.state import Reference, VehicleState
 
 NAME = "se3"
 
@@ -54,8 +52,7 @@ class Se3Controller:
         self.vehicle, self.gains = vehicle, gains
         self.dt = 1.0 / gains.control_rate
         self.mixer = Mixer(vehicle)
-        self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
-        self._max_accel = gains.max_thrust_fraction * vehicle.max_thrust / vehicle.mass
+        self.thrust_vector = ThrustVector(vehicle, gains.max_tilt_deg, gains.max_thrust_fraction)
 
     def reset(self, state: VehicleState, ref: Reference) -> None:
         """Nothing to integrate: the law is static."""
@@ -66,7 +63,6 @@ class Se3Controller:
 
     def step(self, state: VehicleState, ref: Reference) -> ControlOutput:
         g, veh = self.gains, self.vehicle
-        m = veh.mass
         p, v, pd, vd, ad = (
             state.position,
             state.velocity,
@@ -76,11 +72,7 @@ class Se3Controller:
         )
         a = [-g.k_x * (p[i] - pd[i]) - g.k_v * (v[i] - vd[i]) + ad[i] for i in range(3)]
         a[2] += veh.gravity
-        a1, a2, a3, _ = tilt_guard(a[0], a[1], a[2], 0.1 * veh.gravity, self._tan_tilt,
-                                   self._max_accel)  # fmt: skip
-        rd = desired_rotation((a1, a2, a3), ref.yaw)
-        r = rotation(state.attitude)
-        thrust = m * (a1 * r[0][2] + a2 * r[1][2] + a3 * r[2][2])  # F^d · R e₃
+        thrust, rd, r, _ = self.thrust_vector.command(a, ref.yaw, state.attitude)  # F^d · R e₃
         # e_R = ½ vee(R_dᵀ R − Rᵀ R_d): the skew part of E = R_dᵀ R
         e = [[sum(rd[k][i] * r[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
         e_r = (0.5 * (e[2][1] - e[1][2]), 0.5 * (e[0][2] - e[2][0]), 0.5 * (e[1][0] - e[0][1]))
@@ -92,12 +84,7 @@ class Se3Controller:
             jz * (-g.k_R * e_r[2] - g.k_Omega * wz) + (jy - jx) * wx * wy,
         )
         omega = self.mixer.mix(thrust, *torque)
-        attitude_d = (
-            math.atan2(rd[2][1], rd[2][2]),
-            -math.asin(max(-1.0, min(1.0, rd[2][0]))),
-            math.atan2(rd[1][0], rd[0][0]),
-        )
-        return ControlOutput(omega, thrust, torque, attitude_d, self.mixer.saturated)
+        return ControlOutput(omega, thrust, torque, euler_of(rd), self.mixer.saturated)
 
 
 LAW = Se3Controller
