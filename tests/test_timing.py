@@ -389,9 +389,12 @@ def through_proxy(impairment: Impairment, count: int, spacing: float = 0.0005, s
     receiver = threading.Thread(target=receive, daemon=True)
     receiver.start()
     try:
-        for k in range(count):
+        start = time.perf_counter()  # paced on deadlines: a late wake-up is caught up,
+        for k in range(count):  # so the datagrams stay `spacing` apart on average
             client.sendto(k.to_bytes(4, "big"), proxy.listen)
-            time.sleep(spacing)
+            wait = start + (k + 1) * spacing - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
         receiver.join(5.0)
     finally:
         proxy.stop()
