@@ -125,13 +125,15 @@ def test_a_fleet_controller_refuses_options_of_one_vehicle():
 
 
 def test_a_realtime_fleet_of_five_stays_on_its_paths(tmp_path):
-    """Real time, five vehicles (their controllers in one process), 6 s: every vehicle's
-    helix (from its own start) flown within 1 cm RMS after 3 s, by the plant's truth
-    (0.6 mm on a quiet machine; five is the largest fleet that holds here, bench_fleet)."""
+    """Real time, five vehicles (their controllers in one process) at 250 Hz, 6 s: every
+    vehicle's helix (from its own start) flown within 1 cm RMS after 3 s, by the plant's
+    truth (0.8-0.9 mm here, 50-63 % of the periods commanded). At 500 Hz five are this
+    2-core machine's margin (11-44 % of the periods commanded, one run in six over 1 cm:
+    README, bench_fleet); the rate halves both processes' work."""
     out = tmp_path / "fleet"
     up = subprocess.run(
-        [*CLI, "up", "--vehicles", "5", "--realtime", "--duration", "6", "--gcs", "none",
-         "--json", "--out", str(out)],
+        [*CLI, "up", "--vehicles", "5", "--realtime", "--rate", "250", "--duration", "6",
+         "--gcs", "none", "--json", "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert up.returncode == 0, up.stderr[-3000:]

@@ -459,6 +459,32 @@ def test_impairment_rejects_nonsense():
         Impairment(outages=((1.0, 0.0),))
 
 
+def test_the_speed_meter_takes_timesync_answers_read_promptly():
+    """A fleet controller reads its plant's TIMESYNC answers 0-40 ms late (busy with the
+    other vehicles), and its states with a backlog growing 30 ms over the half second
+    (the lower envelope of arrivals says 0.94: a vehicle was flown at that speed and
+    lost). The answers with the shorter round trips give 1.00, and once one has come the
+    arrivals are not used."""
+    rng = random.Random(5)
+    meter = SpeedMeter(span=0.5)
+    speed = None
+    for k in range(400):
+        t = k * DT
+        assert meter.add(t, 10.0 + t + 0.06 * t + 0.001 * rng.random()) is None
+        if k % 25 == 5:  # 20 Hz
+            sent = 10.0 + t
+            late = 0.0002 if rng.random() < 0.6 else 0.040 * rng.random()
+            speed = meter.add_sync(sent, t + 0.0001, sent + 0.0002 + late)
+            if speed is not None:
+                break
+    assert speed == pytest.approx(1.0, rel=0.005)
+    arrivals = SpeedMeter(span=0.5)
+    for k in range(400):
+        t = k * DT
+        seen = arrivals.add(t, 10.0 + t + 0.06 * t)
+    assert seen == pytest.approx(1 / 1.06, rel=0.001)  # what the arrivals alone say
+
+
 def test_the_speed_meter_is_not_fooled_by_a_busy_controller():
     """A busy controller reads each state 0-10 ms late, and the last 120 ms of the half
     second in one burst when a stall ends: the least delayed arrival of each 50 ms of

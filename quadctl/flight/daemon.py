@@ -277,6 +277,11 @@ class ControllerDaemon:
         if m.tc1 != 0 and m.ts1 in self._syncs:
             self._syncs.remove(m.ts1)
             self.clock.on_timesync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
+            if self._speed is not None:
+                speed = self._speed.add_sync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
+                newest = self.health.newest_us
+                if newest is not None:  # restarted the estimates from the newest state
+                    self._adopt_speed(speed, newest * 1e-6, self._last_state_wall)
         else:
             self.ignored += 1
 
@@ -343,9 +348,12 @@ class ControllerDaemon:
         return (far and count >= 2) or count >= RESTART_REPEATS
 
     def _check_speed(self, t: float, now: float) -> None:
-        """Once, half a second into a real-time flight: does the plant run at the
-        --speed-factor given? If not, say so and fly at its speed."""
-        speed = self._speed.add(t, now)
+        self._adopt_speed(self._speed.add(t, now), t, now)
+
+    def _adopt_speed(self, speed: float | None, t: float, now: float) -> None:
+        """Once, half a second into a real-time flight (`SpeedMeter`): does the plant run
+        at the --speed-factor given? If not, say so and fly at its speed (the clock's
+        estimates start again from the state stamped t, read at `now`)."""
         if speed is None:
             return
         self._speed = None

@@ -144,19 +144,29 @@ class LinkClock:
 
 
 class SpeedMeter:
-    """The plant's simulated seconds per wall-clock second, from the least delayed arrival
-    in each `bucket` of stamps (a delay only ever makes an arrival later: the lower
-    envelope is the plant's clock) and the median of the slopes between them (Theil–Sen):
-    a controller busy for a while, its states read late in a burst, moves a few of those
-    points, not the median."""
+    """The plant's simulated seconds per wall-clock second, once `span` wall seconds have
+    been seen, from the median of the slopes between pairs of points (Theil–Sen): a few
+    points moved by a busy controller do not move the median.
+
+    - TIMESYNC answers (preferred): a request sent at w₁, answered with the plant's clock
+      P and read at w₂ puts P somewhere in [w₁, w₂]; the point is ((w₁ + w₂)/2, P), off by
+      at most half the round trip, and only the answers whose round trip is at most the
+      median are taken (an answer read late, by a controller busy with other vehicles,
+      has a long one). Once an answer has come, arrivals are not used.
+    - Arrivals (a plant that does not serve TIMESYNC): the least delayed arrival in each
+      `bucket` of stamps (a delay only ever makes an arrival later: the lower envelope is
+      the plant's clock)."""
 
     def __init__(self, span: float = 0.5, bucket: float = 0.05):
         self.span, self.bucket = span, bucket
         self._origin: tuple[float, float] | None = None
         self._least: dict[int, tuple[float, float]] = {}  # bucket → (t, w) least delayed
+        self._syncs: list[tuple[float, float, float]] = []  # (round trip, t, w)
 
     def add(self, t: float, wall: float) -> float | None:
         """One arrival; the speed once `span` wall seconds have been seen, else None."""
+        if self._syncs:
+            return None
         if self._origin is None:
             self._origin = (t, wall)
         t, w = t - self._origin[0], wall - self._origin[1]
@@ -166,14 +176,31 @@ class SpeedMeter:
             self._least[k] = (t, w)
         if w < self.span or len(self._least) < 3:
             return None
-        points = sorted(self._least.values())
-        slopes = sorted(
-            (b[1] - a[1]) / (b[0] - a[0])  # wall seconds per t
-            for i, a in enumerate(points)
-            for b in points[i + 1 :]
-            if b[0] > a[0]
-        )
-        return 1.0 / statistics.median(slopes)
+        return _theil_sen(list(self._least.values()))
+
+    def add_sync(self, sent: float, plant_time: float, received: float) -> float | None:
+        """One TIMESYNC answer (wall seconds, the plant's seconds); the speed once the
+        answers span `span` wall seconds, else None."""
+        if received < sent:
+            return None
+        syncs = self._syncs
+        syncs.append((received - sent, plant_time, 0.5 * (sent + received)))
+        if syncs[-1][2] - syncs[0][2] < self.span or len(syncs) < 6:
+            return None
+        bound = statistics.median(s[0] for s in syncs)
+        return _theil_sen([(t, w) for rtt, t, w in syncs if rtt <= bound])
+
+
+def _theil_sen(points: list[tuple[float, float]]) -> float:
+    """Simulated seconds per wall second from (t, w) points: 1 / the median dw/dt."""
+    points = sorted(points)
+    slopes = sorted(
+        (b[1] - a[1]) / (b[0] - a[0])  # wall seconds per t
+        for i, a in enumerate(points)
+        for b in points[i + 1 :]
+        if b[0] > a[0]
+    )
+    return 1.0 / statistics.median(slopes)
 
 
 _HEALTH_WINDOW_S = 1.0
