@@ -235,6 +235,42 @@ boundary_outer = [0.1, 1.0]
     assert fly_run(str(spec), "tuned", 0)["run"] == "0"
 
 
+def test_a_baseline_is_tuned_by_the_same_search(tmp_path):
+    """`[tune] base = "se3"`: the trials search Se3Gains (a BSMC gain is refused naming
+    the law's), fly as `se3:FILE` gain sets, and best_gains.toml flies with
+    `--controller se3 --gains`, its searched gain as reported."""
+    from quadctl.control.laws import load_law_gains_of
+
+    extra = """
+[tune]
+base = "se3"
+trials = 2
+runs = 2
+[tune.search]
+k_x = [20.0, 50.0]
+"""
+    spec = write_spec(tmp_path, runs=2, extra=extra)
+    wrong = write_spec(tmp_path, runs=2, extra=extra.replace("k_x", "beta_outer"), name="w.toml")
+    refused = subprocess.run([*CLI, "tune", str(wrong), "--out", str(tmp_path / "w")],
+                             capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert refused.returncode == 2 and "beta_outer: not a gain of se3" in refused.stderr
+    assert "k_Omega" in refused.stderr and not (tmp_path / "w").exists()
+    out = tmp_path / "tune"
+    done = subprocess.run([*CLI, "tune", str(spec), "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout)
+    rows = list(csv.DictReader((out / "trials" / "1" / "runs.csv").open()))
+    assert [r["gains"] for r in rows] == [f"se3:{(out / 'trials' / '1.toml').resolve()}"] * 2
+    best = load_law_gains_of("se3", str(out / "best_gains.toml"))
+    assert best.k_x == pytest.approx(result["params"]["k_x"]) and 20.0 <= best.k_x <= 50.0
+    assert best.k_R == 400.0  # the shipped set's, not searched
+    flown = subprocess.run([*CLI, "simulate", "--controller", "se3", "--duration", "1", "--gains",
+                            str(out / "best_gains.toml"), "--json"],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert flown.returncode == 0, flown.stderr
+
+
 def test_a_campaign_compares_laws(tmp_path):
     """Gain sets naming other laws (`pid`, `se3:FILE`) fly them on the same drawn vehicles;
     a replay of a baseline's run is its row."""

@@ -5,7 +5,8 @@
 trials = 40                 # trials of a session (--trials overrides)
 runs = 50                   # runs of the campaign per trial (its first ones; default all)
 sampler = "tpe"             # or "cmaes"
-base = "tuned"              # the gain set whose other values the trials keep
+base = "tuned"              # the gain set whose other values the trials keep: any law's
+                            # ("tuned", "pid", "se3", "pid:FILE"); the search, its gains
 objective = "p95:peak_error_m"   # pXX or max of a summary metric, minimised
 min_success_rate = 0.99     # below it a trial is penalised by its shortfall
 [tune.search]               # gain = [low, high] (a vector gain: its three axes alike)
@@ -17,7 +18,8 @@ The study lives in DIR/study.sqlite3 (optuna's RDB storage): a session started a
 trials to it. Each trial's gains are written to DIR/trials/<n>.toml and flown as a
 campaign of its own in DIR/trials/<n>/ through the same executor (local or Ray), so every
 trial can be inspected and its runs replayed. The best trial's gains go to
-DIR/best_gains.toml, usable with --gains.
+DIR/best_gains.toml, usable with --gains (and --controller LAW for a baseline): every law
+is tuned by the same search, budget and objective (`campaigns/tune_*.toml`, issue 12).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ from pathlib import Path
 from quadctl.campaign.runner import Executor, run_campaign
 from quadctl.campaign.spec import CampaignSpec
 from quadctl.campaign.summary import summarise
-from quadctl.params import Gains, load_gains
+from quadctl.control.laws import BSMC, law_module, load_law_gains_of
+from quadctl.params import Gains
 
 TUNE_KEYS = ("trials", "runs", "sampler", "base", "objective", "min_success_rate", "search",
              "seed")  # fmt: skip
@@ -78,11 +81,16 @@ def tune_spec(spec: CampaignSpec) -> TuneSpec:
     search = t.get("search", {})
     if not isinstance(search, dict) or not search:
         raise TuneError(f"{where}.search: expected a table of gain = [low, high]")
-    known = {f.name: f for f in dataclasses.fields(Gains)}
+    base = t.get("base", spec.gains[0])
+    law, _ = spec.controller_of(str(base))
+    known = {f.name: f for f in dataclasses.fields(law_gains_class(law))}
     space = {}
     for name, bounds in search.items():
         if name not in known or name == "control_rate":
-            raise TuneError(f"{where}.search.{name}: not a gain that can be searched")
+            raise TuneError(
+                f"{where}.search.{name}: not a gain of {law} that can be searched "
+                f"(known: {', '.join(k for k in known if k != 'control_rate')})"
+            )
         numbers = isinstance(bounds, list) and all(
             isinstance(b, int | float) and not isinstance(b, bool) for b in bounds
         )
@@ -100,14 +108,18 @@ def tune_spec(spec: CampaignSpec) -> TuneSpec:
     rate = t.get("min_success_rate", 0.0)
     if isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 <= rate <= 1:
         raise TuneError(f"{where}.min_success_rate: expected a number in [0, 1], got {rate!r}")
-    base = t.get("base", spec.gains[0])
     seed = t.get("seed", spec.seed)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise TuneError(f"{where}.seed: expected an integer, got {seed!r}")
-    return TuneSpec(trials, runs, sampler, base, statistic, metric, float(rate), space, seed)
+    return TuneSpec(trials, runs, sampler, str(base), statistic, metric, float(rate), space, seed)
 
 
-def gains_toml(gains: Gains) -> str:
+def law_gains_class(law: str) -> type:
+    """The gains dataclass of law `law` (`Gains` for bsmc)."""
+    return Gains if law == BSMC else law_module(law).GAINS
+
+
+def gains_toml(gains) -> str:
     """A gains file of every value (loadable with --gains, exactly these values)."""
     lines = ["# written by quadctl tune"]
     for f in dataclasses.fields(gains):
@@ -120,7 +132,7 @@ def gains_toml(gains: Gains) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _trial_gains(base: Gains, values: dict[str, float]) -> Gains:
+def _trial_gains(base, values: dict[str, float]):
     changes = {}
     for name, value in values.items():
         current = getattr(base, name)
@@ -148,7 +160,8 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
     t = tune_spec(spec)
     out.mkdir(parents=True, exist_ok=True)
     (out / "trials").mkdir(exist_ok=True)
-    base = load_gains(spec.resolve(t.base), spec.scenario)
+    law, gains_arg = spec.controller_of(t.base)
+    base = load_law_gains_of(law, gains_arg, spec.scenario)
     sampler = (
         optuna.samplers.TPESampler(seed=t.seed)
         if t.sampler == "tpe"
@@ -165,7 +178,7 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
         gains = _trial_gains(base, values)
         path = out / "trials" / f"{trial.number}.toml"
         path.write_text(gains_toml(gains))
-        name = str(path.resolve())
+        name = str(path.resolve()) if law == BSMC else f"{law}:{path.resolve()}"
         trial_spec = dataclasses.replace(spec, gains=(name,))
         rows = run_campaign(trial_spec, out / "trials" / str(trial.number), executor,
                             runs=t.runs)  # fmt: skip

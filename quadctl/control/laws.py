@@ -49,7 +49,7 @@ def load_law_gains_of(name: str, gains: str | None, scenario: int = 1):
     the others: a file, default their shipped TOML)."""
     if name == BSMC:
         return load_gains(gains or "tuned", scenario)
-    module = _module(name)
+    module = law_module(name)
     if gains in GAIN_PRESETS:
         raise ConfigError(f"--gains {gains} is a preset of bsmc; {name} takes a TOML file "
                           f"(default {shipped(f'gains_{name}.toml')})")  # fmt: skip
@@ -64,7 +64,7 @@ def build_law(name: str, vehicle: VehicleParams, gains, observe: bool = True):
         from quadctl.control.cascade import CascadedController
 
         return CascadedController(vehicle, gains, observe)
-    return _module(name).LAW(vehicle, gains)
+    return law_module(name).LAW(vehicle, gains)
 
 
 def make_law(name: str, vehicle: VehicleParams, gains: str | None, scenario: int = 1,
@@ -73,7 +73,7 @@ def make_law(name: str, vehicle: VehicleParams, gains: str | None, scenario: int
     return build_law(name, vehicle, load_law_gains_of(name, gains, scenario), observe)
 
 
-def _module(name: str) -> ModuleType:
+def law_module(name: str) -> ModuleType:
     module = _baselines().get(name)
     if module is None:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(law_names())})")
