@@ -49,6 +49,14 @@ positive_int = _number(int, 1, True, ">= 1")
 non_negative_int = _number(int, 0, True, ">= 0")
 
 
+def port_number(text: str) -> int:
+    """An argparse type: a TCP/UDP port, 0 (any free one) to 65535."""
+    value = non_negative_int(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"must be a port 0-65535, got {text!r}")
+    return value
+
+
 def add_vehicle_file(p: argparse.ArgumentParser, alias: bool = False) -> None:
     """`--vehicle-file`; `simulate`, which has no zenoh vehicle name, also takes `--vehicle`."""
     names = ("--vehicle-file", "--vehicle") if alias else ("--vehicle-file",)
@@ -169,8 +177,10 @@ def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
 
 
 def cmd_simulate(args) -> int:
+    from quadctl.flight_log import MCAP_FILE, write_mcap
     from quadctl.offline.report import draw_report
     from quadctl.offline.simulate import RunSettings, fly_offline
+    from quadctl.record import load
 
     if args.campaign is not None:
         from quadctl.campaign.commands import replay
@@ -195,7 +205,9 @@ def cmd_simulate(args) -> int:
             source="simulate",
         )
         plots = draw_report(args.out)
-        print(f"record and {len(plots)} plots written to {args.out}", file=sys.stderr)
+        write_mcap(args.out, load(args.out), result.metrics)
+        print(f"record, {MCAP_FILE} and {len(plots)} plots written to {args.out}",
+              file=sys.stderr)  # fmt: skip
     header = (
         f"scenario {args.scenario}, seed {args.seed}, controller {args.controller}, gains "
         f"{args.gains or 'shipped'}, {args.duration:g} s offline at {gains.control_rate:g} Hz"

@@ -28,6 +28,7 @@ from quadctl.cli import (
     load_flight_params,
     non_negative_float,
     non_negative_int,
+    port_number,
     positive_float,
     positive_int,
     progress_printer,
@@ -36,6 +37,7 @@ from quadctl.flight.estimator import ESTIMATOR_SOURCES
 
 PLANT_PORT = 4560
 GCS_URL = "udpout:127.0.0.1:14550"
+FOXGLOVE_PORT = 8765  # the Foxglove app's default for a WebSocket connection
 STATE_MESSAGE_CHOICES = ("euler", "quaternion")
 TRAJECTORY_CHOICES = ("hover", "helix")
 
@@ -457,7 +459,10 @@ def cmd_controller(args) -> int:
     fleet = len(names) > 1
     progress = progress_printer("controller") if args.duration else None
     daemons = []
+    view = None
     try:
+        if args.foxglove is not None:
+            view = _live_view(args.foxglove)
         for i, (name, (plant, gcs, tlog)) in enumerate(zip(names, opened, strict=True)):
             daemons.append(
                 ControllerDaemon(
@@ -473,14 +478,30 @@ def cmd_controller(args) -> int:
                     tag=f"controller {name}" if fleet else "controller",
                 )
             )
+            if view is not None:
+                daemons[-1].live = view.vehicle(f"/{name}" if fleet else "")
         try:
             status = run_fleet(daemons, session) if fleet else daemons[0].run()
         finally:
             _finish_controllers(daemons, names, args, gains)
     finally:
+        if view is not None:
+            view.close()
         if session is not None:
             session.close()
     return status
+
+
+def _live_view(port: int):
+    from quadctl.flight_log import LiveView
+
+    try:
+        view = LiveView(port)
+    except Exception as exc:  # foxglove raises its own error types for a port in use
+        raise UsageError(f"--foxglove {port}: cannot serve on it: {exc}") from None
+    print(f"controller: Foxglove live view on ws://127.0.0.1:{view.port}", file=sys.stderr,
+          flush=True)  # fmt: skip
+    return view
 
 
 def _fleet_names(args) -> list[str]:
@@ -617,6 +638,9 @@ def _finish_controllers(daemons, names: list[str], args, gains) -> None:
     """Each vehicle's summary on stderr and record (--out DIR, or DIR/<vehicle>/ for
     several); the metrics on stdout: one vehicle's as today, several as {"vehicles":
     [{"name", ...}]} (--json) or a block per vehicle."""
+    from quadctl.flight_log import MCAP_FILE, write_mcap
+    from quadctl.record import load
+
     fleet = len(daemons) > 1
     report = []
     for daemon, name in zip(daemons, names, strict=True):
@@ -627,8 +651,11 @@ def _finish_controllers(daemons, names: list[str], args, gains) -> None:
                 str(out), scenario=args.scenario, gains=args.gains or "shipped",
                 controller=args.controller, dt=daemon.dt, source="controller",
             )  # fmt: skip
-            print(f"{daemon.tag}: record written to {out}", file=sys.stderr, flush=True)
         metrics = daemon.metrics()
+        if args.out and len(daemon.recorder):
+            write_mcap(out, load(out), metrics)
+            print(f"{daemon.tag}: record and {MCAP_FILE} written to {out}", file=sys.stderr,
+                  flush=True)  # fmt: skip
         if metrics is None:
             print(f"{daemon.tag}: fewer than two steps flown: no metrics", file=sys.stderr)
         report.append((name, daemon, metrics))
@@ -646,6 +673,21 @@ def _finish_controllers(daemons, names: list[str], args, gains) -> None:
             f"{args.gains or 'shipped'}"
         )
         emit_metrics(metrics, args.json, f"{name}: {header}" if fleet else header)
+
+
+def _add_foxglove(p) -> None:
+    from quadctl.flight_log import LIVE_HZ
+
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        const=FOXGLOVE_PORT,
+        type=port_number,
+        metavar="PORT",
+        help=f"serve the flight live to the Foxglove app on ws://127.0.0.1:PORT (default "
+        f"{FOXGLOVE_PORT}): the channels of flight.mcap at {LIVE_HZ:g} Hz, a fleet's "
+        "under /uav<i>",
+    )
 
 
 def _add_controller(sub) -> None:
@@ -717,7 +759,8 @@ def _add_controller(sub) -> None:
         help="with --realtime: the plant's simulated seconds per wall-clock second (default 1)",
     )
     p.add_argument("--tlog", metavar="FILE", help="write the MAVLink traffic as a .tlog")
-    p.add_argument("--out", metavar="DIR", help="write record.npz here on exit")
+    p.add_argument("--out", metavar="DIR", help="write record.npz and flight.mcap here on exit")
+    _add_foxglove(p)
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
     )
@@ -855,8 +898,9 @@ def _add_up(sub) -> None:
     p.add_argument(
         "--out",
         metavar="DIR",
-        help="write record.npz, flight.tlog and plots here (default runs/<date-time>)",
+        help="write record.npz, flight.tlog, flight.mcap and plots here (default runs/<date-time>)",
     )
+    _add_foxglove(p)
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
     )

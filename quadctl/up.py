@@ -162,6 +162,8 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
         cmd[cmd.index("--out") + 1] = str(mine)
         cmd[cmd.index("--tlog") + 1] = str(mine / TLOG_FILE)
         cmd[cmd.index("--vehicle") + 1] = name
+        if args.foxglove:  # a port each (0: any free one each)
+            cmd[cmd.index("--foxglove") + 1] = str(args.foxglove + i)
         _connect_to(cmd, router)
         controllers.append([*cmd, "--instance", str(i)])
     return plant, controllers
@@ -223,6 +225,8 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         controller.append("--on-ground")
     if args.params:
         controller += ["--params", args.params]
+    if args.foxglove is not None:
+        controller += ["--foxglove", str(args.foxglove)]
     if realtime(args):
         speed = ["--speed-factor", repr(args.speed_factor or 1.0)]
         plant += ["--realtime", *speed]
@@ -237,8 +241,10 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
 def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
     """Metrics of what the vehicle did: the controller's record (reference, commands) with
     the plant's true states, saved as the run's record.npz; the controller's own record
-    (its estimate of the state) is kept as controller_record.npz. Falls back to the
-    controller's metrics when the plant wrote no truth."""
+    (its estimate of the state) is kept as controller_record.npz, and flight.mcap is
+    written again with both. Falls back to the controller's metrics when the plant wrote
+    no truth."""
+    from quadctl.flight_log import write_mcap
     from quadctl.offline.metrics import flight_metrics
     from quadctl.record import RECORD_FILE, TRUTH_FILE, load, with_truth
 
@@ -252,6 +258,7 @@ def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
     metrics = flight_metrics(merged, float(merged["meta_dt"]))
     for key in ("wall_time_s", "realtime_factor"):
         metrics[key] = controller_metrics.get(key)
+    write_mcap(out, merged, metrics, estimate=load(seen))  # the truth beside the estimate
     return metrics
 
 

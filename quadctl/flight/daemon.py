@@ -55,6 +55,7 @@ from quadctl.control import ControlOutput
 from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor, sample_plan
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
+from quadctl.flight_log import LiveChannels
 from quadctl.offline.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
@@ -136,6 +137,7 @@ class ControllerDaemon:
         self.mav = wire.new_mavlink(settings.system, COMPONENT)
         self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
         self.station: GcsServer | None = None  # the GCS link's services
+        self.live: LiveChannels | None = None  # --foxglove: the vehicle's live channels
         if gcs is not None:
             gcs.timeout = 0.0  # polled: the plant link is the one waited on
             self.gcs_mav = wire.new_mavlink(settings.system, COMPONENT)
@@ -440,6 +442,9 @@ class ControllerDaemon:
             self.finished = True
         if self.zenoh is not None:
             self._publish(state, out, now)
+        live = self.live
+        if live is not None and live.due(now):
+            live.publish(now, state, self.fc.reference, out)
 
     def _take_events(self) -> None:
         """The flight's events (a command switched in, a trajectory finished, a mission
