@@ -2,6 +2,6 @@
 
 import sys
 
-from quadctl.cli import main
+from quadctl.cli.main import main
 
 sys.exit(main())

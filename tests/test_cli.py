@@ -87,3 +87,41 @@ def test_malformed_vehicle_toml_is_one_line(tmp_path):
     neg = tmp_path / "neg.toml"
     neg.write_text("mass = -0.47\n")
     assert "mass" in _one_clear_line(quadctl("simulate", "--vehicle", str(neg)))
+
+
+def test_a_terminal_sees_a_progress_bar_and_a_pipe_plain_lines(tmp_path):
+    """stderr a terminal (a pseudo-terminal here): simulate draws a tqdm bar ending at
+    100 %; stderr a pipe: today's plain `simulate: t = ...` lines, no bar characters."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    primary, secondary = pty.openpty()
+    fcntl.ioctl(secondary, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "quadctl", "simulate", "--duration", "2", "--json"],
+            stdout=subprocess.PIPE, stderr=secondary, text=True,
+        )  # fmt: skip
+        os.close(secondary)
+        chunks = []
+        while True:
+            try:
+                data = os.read(primary, 4096)
+            except OSError:  # the child closed the terminal
+                break
+            if not data:
+                break
+            chunks.append(data)
+        assert proc.wait(60) == 0
+        proc.stdout.close()
+    finally:
+        os.close(primary)
+    shown = b"".join(chunks).decode(errors="replace")
+    assert "simulate: 100%|" in shown and "█" in shown and "2.0/2.0 s" in shown, shown
+    assert "simulate: t =" not in shown
+    piped = subprocess.run([sys.executable, "-m", "quadctl", "simulate", "--duration", "2"],
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert "simulate: t = 2.0 / 2.0 s (100 %)" in piped.stderr and "█" not in piped.stderr

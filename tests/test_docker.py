@@ -15,7 +15,7 @@ import pytest
 import yaml
 import zenoh
 
-from quadctl.cli import build_parser
+from quadctl.cli.main import build_parser
 
 DOCKER = Path(__file__).resolve().parent.parent / "docker"
 

@@ -16,9 +16,9 @@ from sitl_harness import CLI, Daemon
 from websockets.sync.client import connect
 
 from bridge.frames import euler_to_quaternion
+from quadctl.cli.up import CONTROLLER_RECORD_FILE
 from quadctl.flight_log import MCAP_FILE
 from quadctl.record import load
-from quadctl.up import CONTROLLER_RECORD_FILE
 
 PER_STEP = ("/tf", "/pose/vehicle", "/pose/reference", "/motors", "/wrench", "/error")
 

@@ -313,9 +313,11 @@ def run_campaign(
     say: Callable[[str], None] | None = None,
     gains: Iterable[str] | None = None,
     runs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, str]]:
     """Fly every (gain set, run) of the spec not yet in DIR's table; the whole table, sorted.
-    `gains` and `runs` narrow it (a tune trial: its own gain set, its first runs)."""
+    `gains` and `runs` narrow it (a tune trial: its own gain set, its first runs). Progress:
+    `progress(done, total)` after every chunk if given, else a `say` line a second."""
     order = list(gains if gains is not None else spec.gains)
     count = spec.runs if runs is None else runs
     table = RunTable(out, spec)
@@ -333,7 +335,9 @@ def run_campaign(
                 table.add(row)
             done += len(rows)
             now = time.perf_counter()
-            if say is not None and (now - last > 1.0 or done == total):
+            if progress is not None:
+                progress(done, total)
+            elif say is not None and (now - last > 1.0 or done == total):
                 last = now
                 say(progress_line(done, total, skipped, started))
     finally:

@@ -17,7 +17,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from quadctl.cli import (
+from quadctl.cli.options import (
     UsageError,
     add_controller,
     add_gains,
@@ -795,13 +795,13 @@ def _add_controller(sub) -> None:
 
 def cmd_up(args) -> int:
     from bridge.zenoh_link import ZenohConfigError, make_config
-    from quadctl.up import fly_up
+    from quadctl.cli.up import fly_up
 
     _speed_factor(args)
     vehicle_name(args)
     load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
     _check_secure(args)
-    from quadctl.up import signing_key
+    from quadctl.cli.up import signing_key
 
     _signing(signing_key(args))  # a bad key file: one error line, nothing started
     try:  # likewise a bad zenoh option

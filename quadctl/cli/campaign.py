@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from quadctl.cli import UsageError, non_negative_int
+from quadctl.cli.options import UsageError, non_negative_int, progress_bar
 
 
 def _executor(args):
@@ -46,7 +46,8 @@ def cmd_campaign(args) -> int:
     spec = load_spec(args.spec)
     out = Path(args.out)
     try:
-        rows = run_campaign(spec, out, _executor(args), stderr_say)
+        bar = progress_bar("campaign", "run") if sys.stderr.isatty() else None
+        rows = run_campaign(spec, out, _executor(args), stderr_say, progress=bar)
     except CampaignError as exc:
         raise UsageError(str(exc)) from None
     summary = summarise(spec, rows)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadctl.cli import UsageError, emit_metrics
+from quadctl.cli.options import UsageError, emit_metrics
 
 PLANT_PORT = 4560
 START_TIMEOUT_S = 10.0

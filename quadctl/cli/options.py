@@ -1,4 +1,5 @@
-"""The `quadctl` command line (SPEC §6)."""
+"""The option helpers and number types every subcommand shares, and the one-line usage
+error: below the subcommands, so imports run one way (main → subcommands → options)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,6 @@ import json
 import math
 import os
 import sys
-from pathlib import Path
-
-from quadctl.params import GAIN_PRESETS, ConfigError
 
 EXIT_USAGE = 2
 
@@ -18,7 +16,7 @@ class UsageError(Exception):
     """Bad input from the user: one line on stderr, exit status 2."""
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("allow_abbrev", False)  # `--vehicle` must never mean `--vehicle-file`
         super().__init__(*args, **kwargs)
@@ -143,25 +141,38 @@ def load_flight_params(args):
 
 
 def progress_printer(label: str):
-    """A progress callback: a rewritten line on a terminal, a line per 5 s otherwise."""
-    tty = sys.stderr.isatty()
+    """A progress callback (t, duration) of simulated seconds: a tqdm bar when stderr is a
+    terminal, else a plain line per 5 s (what logs and the tests read)."""
+    if sys.stderr.isatty():
+        return progress_bar(label, "s", "{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s "
+                            "[{elapsed}<{remaining}]")  # fmt: skip
 
     def report(t: float, duration: float) -> None:
-        pct = 100.0 * t / duration
-        if tty:
-            end = "\n" if t >= duration - 1e-9 else ""
+        if round(t) % 5 == 0 or t >= duration - 1e-9:
             print(
-                f"\r{label}: t = {t:6.1f} / {duration:.1f} s ({pct:3.0f} %)",
-                end=end,
+                f"{label}: t = {t:.1f} / {duration:.1f} s ({100.0 * t / duration:.0f} %)",
                 file=sys.stderr,
                 flush=True,
             )
-        elif round(t) % 5 == 0 or t >= duration - 1e-9:
-            print(
-                f"{label}: t = {t:.1f} / {duration:.1f} s ({pct:.0f} %)",
-                file=sys.stderr,
-                flush=True,
-            )
+
+    return report
+
+
+def progress_bar(label: str, unit: str, bar_format: str | None = None):
+    """A callback (done, total) drawing a tqdm bar on stderr, closed when done reaches
+    total (done may start above 0: a resumed campaign)."""
+    from tqdm import tqdm
+
+    bar = None
+
+    def report(done: float, total: float) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=label, unit=unit, file=sys.stderr, dynamic_ncols=True,
+                       bar_format=bar_format)  # fmt: skip
+        bar.update(done - bar.n)
+        if done >= total - 1e-9:
+            bar.close()
 
     return report
 
@@ -174,115 +185,3 @@ def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
         print(text, flush=True)
     except BrokenPipeError:  # the reader (e.g. `up`, interrupted) has gone: nothing to tell
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # as the docs advise
-
-
-def cmd_simulate(args) -> int:
-    from quadctl.flight_log import MCAP_FILE, write_mcap
-    from quadctl.offline.report import draw_report
-    from quadctl.offline.simulate import RunSettings, fly_offline
-    from quadctl.record import load
-
-    if args.campaign is not None:
-        from quadctl.campaign.commands import replay
-
-        return replay(args)
-    if args.run is not None:
-        raise UsageError("--run replays a run of a --campaign SPEC.toml")
-    from quadctl.control.laws import build_law
-
-    vehicle, gains = load_flight_params(args)
-    law = build_law(args.controller, vehicle, gains)
-    settings = RunSettings(args.scenario, args.seed, args.duration, args.substeps)
-    result = fly_offline(vehicle, None, settings, progress_printer("simulate"), law=law)
-    if args.out:
-        result.recorder.save(
-            args.out,
-            scenario=args.scenario,
-            seed=args.seed,
-            gains=args.gains or "shipped",
-            controller=args.controller,
-            dt=1.0 / gains.control_rate,
-            source="simulate",
-        )
-        plots = draw_report(args.out)
-        write_mcap(args.out, load(args.out), result.metrics)
-        print(f"record, {MCAP_FILE} and {len(plots)} plots written to {args.out}",
-              file=sys.stderr)  # fmt: skip
-    header = (
-        f"scenario {args.scenario}, seed {args.seed}, controller {args.controller}, gains "
-        f"{args.gains or 'shipped'}, {args.duration:g} s offline at {gains.control_rate:g} Hz"
-    )
-    emit_metrics(result.metrics, args.json, header)
-    return 0
-
-
-def cmd_report(args) -> int:
-    from quadctl.offline.report import draw_report
-    from quadctl.record import RECORD_FILE
-
-    directory = Path(args.dir)
-    if not (directory / RECORD_FILE).is_file():
-        raise UsageError(f"{directory}: no {RECORD_FILE} here (write one with --out)")
-    for path in draw_report(directory):
-        print(path)
-    return 0
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog="quadctl",
-        description="MAVLink SITL quadrotor flight controller: the backstepping / integral "
-        "sliding mode controller of Almakhles (IEEE Access 2019).",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    sub.required = True
-
-    p = sub.add_parser(
-        "simulate",
-        help="fly a scenario offline, in one process",
-        description="Fly the paper's helix in one process (no network) and "
-        "print the metrics of SPEC §3.",
-    )
-    add_flight_options(p)
-    from quadctl.campaign.commands import add_campaign_commands, add_replay_options
-
-    add_replay_options(p)
-    p.set_defaults(func=cmd_simulate, gains=None)
-
-    p = sub.add_parser(
-        "report",
-        help="draw the plots of a recorded run",
-        description="Draw PNG plots like the paper's figures 3-5 from DIR/record.npz.",
-    )
-    p.add_argument("dir", metavar="DIR", help="directory holding record.npz")
-    p.set_defaults(func=cmd_report)
-
-    from quadctl.sitl_commands import add_sitl_commands  # here: it imports this module
-
-    add_sitl_commands(sub)
-    add_campaign_commands(sub)
-    from quadctl.client import add_client_parsers
-
-    add_client_parsers(sub)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    from bridge.zenoh_link import ZenohConfigError
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    gains = None if getattr(args, "campaign", None) else getattr(args, "gains", None)
-    if gains not in (None, *GAIN_PRESETS) and not Path(gains).exists():
-        parser.exit(
-            EXIT_USAGE,
-            f"quadctl: error: --gains: {args.gains}: not 'paper', 'tuned' or an existing file\n",
-        )
-    try:
-        return args.func(args)
-    except (ConfigError, UsageError, ZenohConfigError) as exc:
-        print(f"quadctl: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("quadctl: interrupted", file=sys.stderr)
-        return 130

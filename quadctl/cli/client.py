@@ -15,7 +15,7 @@ from pathlib import Path
 
 from bridge import schemas
 from bridge.zenoh_link import DEFAULT_ENDPOINT, make_config, open_session
-from quadctl.cli import positive_float, positive_int
+from quadctl.cli.options import positive_float, positive_int
 
 EXIT_TAKEN, EXIT_REFUSED, EXIT_NO_ANSWER = 0, 1, 2
 
