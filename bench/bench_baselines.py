@@ -1,6 +1,7 @@
 """The laws side by side (issue 12): the paper's BSMC/ISMC (tuned gains, and the paper's
-own), the PX4-style PID cascade and the SE(3) controller, each on scenarios I–III with
-the same seed, 30 s offline.
+own), the PX4-style PID cascade and the SE(3) controller with their shipped gains, then
+each law with the gains `quadctl tune` found for it, on scenarios I–III with the same
+seed, 30 s offline.
 
     python bench/bench_baselines.py [--seed 0]
 
@@ -12,13 +13,25 @@ above 5 Hz). The robustness under dispersions: `quadctl campaign campaigns/compa
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from quadctl.control.laws import make_law
 from quadctl.offline.metrics import effort_metrics
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_vehicle
 
-LAWS = (("bsmc", "tuned"), ("bsmc", "paper"), ("pid", None), ("se3", None))
+CAMPAIGNS = Path(__file__).parents[1] / "campaigns"
+# (law, gains, label): the shipped gains, then each law tuned by the same search (quadctl
+# tune: campaigns/robustness.toml, tune_pid.toml, tune_se3.toml)
+LAWS = (
+    ("bsmc", "tuned", "bsmc (tuned)"),
+    ("bsmc", "paper", "bsmc (paper)"),
+    ("pid", None, "pid"),
+    ("se3", None, "se3"),
+    ("bsmc", str(CAMPAIGNS / "gains_robust.toml"), "bsmc, tune's result"),
+    ("pid", str(CAMPAIGNS / "gains_pid_tuned.toml"), "pid, tune's result"),
+    ("se3", str(CAMPAIGNS / "gains_se3_tuned.toml"), "se3, tune's result"),
+)
 
 
 def main() -> None:
@@ -29,14 +42,13 @@ def main() -> None:
     print("| law | scenario | settle s | overshoot z | RMS mm | peak mm | at limit s | "
           "∫‖τ‖ N m s | ∫u_th N s | chattering N m |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
-    for name, gains in LAWS:
+    for name, gains, label in LAWS:
         for scenario in (1, 2, 3):
             law = make_law(name, vehicle, gains, scenario)
             result = fly_offline(vehicle, None, RunSettings(scenario, args.seed), law=law)
             m = result.metrics
             e = effort_metrics(result.recorder.arrays(), law.dt)
             settle = "never" if m["settle_time_s"] is None else f"{m['settle_time_s']:.2f}"
-            label = f"{name} ({gains})" if gains else name
             if result.diverged:
                 t = len(result.recorder) * law.dt
                 print(f"| {label} | {'I' * scenario} | diverged at t = {t:.1f} s |" + " |" * 7)

@@ -287,3 +287,23 @@ def test_a_campaign_compares_laws(tmp_path):
     assert rows[0]["mass"] == rows[2]["mass"] == rows[4]["mass"]  # the same vehicles
     assert rows[0]["peak_error_m_x"] != rows[2]["peak_error_m_x"]  # different laws
     assert fly_run(str(spec), "se3:se3.toml", 1) == rows[5]
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml")), ids=lambda p: p.name
+)
+def test_every_shipped_campaign_file_loads(path):
+    """campaigns/: each spec loads with every gain set it names (and its [tune], if any);
+    each gains file loads as its law's."""
+    from quadctl.campaign.tune import tune_spec
+    from quadctl.control.laws import load_law_gains_of
+
+    text = path.read_text()
+    if "[campaign]" not in text:
+        law = "pid" if "velocity_p" in text else "se3" if "k_Omega" in text else "bsmc"
+        load_law_gains_of(law, str(path), 3)
+        return
+    spec = load_spec(str(path))
+    assert spec.runs == 1000 and spec.scenario == 3
+    if spec.tune:
+        assert tune_spec(spec).trials == 16 and tune_spec(spec).runs == 30
