@@ -322,7 +322,9 @@ def run_campaign(
     count = spec.runs if runs is None else runs
     table = RunTable(out, spec)
     try:
-        work = [(g, i) for g in order for i in range(count) if (g, i) not in table.rows]
+        # vehicle by vehicle: every gain set flies run i before any flies run i + 1, so a
+        # campaign stopped early still compares its gain sets on the same vehicles
+        work = [(g, i) for i in range(count) for g in order if (g, i) not in table.rows]
         total = len(order) * count
         skipped = total - len(work)
         if say is not None and skipped:
