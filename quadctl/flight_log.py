@@ -168,7 +168,7 @@ def write_mcap(directory: Path | str, rec: dict, metrics: dict | None = None,
                                     "saturated", "thrust", "torque")]  # fmt: skip
         for k in range(len(t)):
             values = [c[k] for c in columns]
-            guess = None if seen is None or seen[k] is None else seen[k]
+            guess = None if seen is None else seen[k]
             channels.log_step(float(t[k]), *values[:6], float(values[6]), values[7], guess)
         writer.write_metadata("metrics", {k: _text(v) for k, v in (metrics or {}).items()})
         meta = {k[5:]: _text(v) for k, v in rec.items() if k.startswith("meta_")}
@@ -197,7 +197,8 @@ def _text(value) -> str:
 
 class LiveView:
     """`--foxglove PORT`: a Foxglove WebSocket server on loopback serving every vehicle's
-    channels (a fleet's under /uav<i>), at most `LIVE_HZ` steps a second each."""
+    per-step channels (a fleet's under /uav<i>), at most `LIVE_HZ` steps a second each
+    (/path/reference is in flight.mcap only)."""
 
     def __init__(self, port: int, host: str = "127.0.0.1"):
         import foxglove
@@ -219,17 +220,13 @@ class LiveChannels:
 
     def __init__(self, channels: FlightChannels):
         self._channels, self._next = channels, -math.inf
-        self._path_sent = False
 
     def due(self, now: float) -> bool:
         return now >= self._next
 
-    def publish(self, now: float, state, ref, out, path: np.ndarray | None = None) -> None:
+    def publish(self, now: float, state, ref, out) -> None:
         """The step's state, reference (`quadctl.state.Reference`) and `ControlOutput`."""
         self._next = now + 1.0 / LIVE_HZ
-        if not self._path_sent and path is not None:
-            self._channels.log_path(state.t, path)
-            self._path_sent = True
         self._channels.log_step(
             state.t, state.position, state.attitude, ref.position, out.eta_d, out.omega,
             out.saturated, out.thrust, out.torque,
