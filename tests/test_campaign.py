@@ -307,3 +307,25 @@ def test_every_shipped_campaign_file_loads(path):
     assert spec.runs == 1000 and spec.scenario == 3
     if spec.tune:
         assert tune_spec(spec).trials == 16 and tune_spec(spec).runs == 30
+
+
+def test_a_campaign_flies_vehicle_by_vehicle(tmp_path):
+    """Every gain set flies run i before any flies run i + 1 (a campaign stopped early
+    still compares its gain sets on the same vehicles); runs already in the table are
+    not asked for again."""
+    from quadctl.campaign.runner import Executor, run_campaign
+
+    asked: list[tuple[str, int]] = []
+
+    class Recording(Executor):
+        def run(self, spec_path, work):
+            asked.extend(work)
+            return super().run(spec_path, work)
+
+    spec = load_spec(str(write_spec(tmp_path, runs=2)))
+    rows = run_campaign(spec, tmp_path / "out", Recording(workers=1))
+    assert asked == [("tuned", 0), ("paper", 0), ("tuned", 1), ("paper", 1)]
+    assert len(rows) == 4
+    asked.clear()
+    assert run_campaign(spec, tmp_path / "out", Recording(workers=1)) == rows
+    assert asked == []

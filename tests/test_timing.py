@@ -485,6 +485,29 @@ def test_the_speed_meter_takes_timesync_answers_read_promptly():
     assert seen == pytest.approx(1 / 1.06, rel=0.001)  # what the arrivals alone say
 
 
+def test_the_speed_meter_keeps_the_prompt_answers_only():
+    """Half the TIMESYNC answers read promptly, half later and later (a backlog growing
+    to 65 ms over the half second): the answers with round trips at most the median give
+    the speed within 1 % for each of five seeds, where a fit through every answer is
+    off by 5.7 % (seed 4)."""
+    from quadctl.flight.link_clock import _theil_sen
+
+    for seed in range(5):
+        rng = random.Random(seed)
+        meter, speed, points = SpeedMeter(span=0.5), None, []
+        for k in range(5, 400, 25):  # 20 Hz
+            t = k * DT
+            sent = 10.0 + t
+            late = 0.0002 * rng.random() if rng.random() < 0.5 else 0.005 + 0.12 * t
+            received = sent + 0.0002 + late
+            points.append((t + 0.0001, 0.5 * (sent + received)))
+            speed = meter.add_sync(sent, t + 0.0001, received)
+            if speed is not None:
+                break
+        assert speed == pytest.approx(1.0, rel=0.01), seed
+    assert _theil_sen(points) < 0.95  # the last seed's, through every answer
+
+
 def test_the_speed_meter_is_not_fooled_by_a_busy_controller():
     """A busy controller reads each state 0-10 ms late, and the last 120 ms of the half
     second in one burst when a stall ends: the least delayed arrival of each 50 ms of
