@@ -1,8 +1,11 @@
 """Zenoh wire schemas (SPEC §5): the one place that decodes, validates and encodes payloads.
 
-Pure and stdlib-only (no zenoh import), so the controller, ``quadctl send`` and the tests
-share exactly the same contract.  Payloads are compact UTF-8 JSON in SI units, ENU world
-frame (metres, radians, seconds).
+The contract is declared once, as msgspec Structs (the ``*Payload`` classes below): msgspec
+decodes and validates a payload in one pass, and the same classes give the JSON Schema that
+quadctl publishes (:func:`json_schemas`; ``quadctl schema``, ``docs/schemas/``, and the
+queryable ``quadctl/<v>/schema``).  No zenoh import here, so the controller, ``quadctl send``
+and the tests share exactly this contract.  Payloads are compact UTF-8 JSON in SI units, ENU
+world frame (metres, radians, seconds).
 
 Validation is strict.  Every refusal is a :class:`SchemaError` whose ``field`` is the path of
 the innermost offending JSON element, e.g. ``"speed"``, ``"waypoints[3].position"`` (wrong
@@ -18,7 +21,15 @@ object) use the field ``"<payload>"``.  Rules:
   not positions and are bounded per component by ``MAX_VELOCITY`` / ``MAX_ACCELERATION``;
 * yaw must be finite with ``|yaw| <= MAX_YAW`` (4π rad);
 * a waypoint list holds 1 to ``MAX_WAYPOINTS`` entries, cruise speed is in (0, ``MAX_SPEED``];
-* a raw payload is at most ``MAX_PAYLOAD_BYTES`` bytes, checked before parsing.
+* a raw payload is at most ``MAX_PAYLOAD_BYTES`` bytes, checked before parsing;
+* a key appears at most once in an object.
+
+How a payload is judged: msgspec decodes it into its Struct (one C pass); it is taken when
+that succeeds, it holds no escape (``\\``) and every key occurs in the bytes exactly as often
+as in the decoded value (so no key is duplicated: msgspec, like most parsers, keeps the last).
+Anything else — a refusal, a NaN, a duplicate — is judged again on the slow path: the
+standard library's parser (which names duplicates and locates NaN/Infinity) and
+``msgspec.convert`` of its result, whose error is put in the words and paths above.
 """
 
 from __future__ import annotations
@@ -29,7 +40,10 @@ import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from dataclasses import field as _dc_field
-from typing import Any
+from typing import Annotated, Any
+
+import msgspec
+from msgspec import UNSET, Meta, Struct, UnsetType
 
 __all__ = [
     "COMMAND_KINDS",
@@ -43,6 +57,7 @@ __all__ = [
     "MAX_WAYPOINTS",
     "MAX_YAW",
     "PAYLOAD_FIELD",
+    "SCHEMA_NAMES",
     "STATE_KEYS",
     "TRAJECTORY_TYPES",
     "Command",
@@ -58,16 +73,19 @@ __all__ = [
     "ack_ok",
     "decode",
     "decode_ack",
+    "decode_plan",
     "decode_setpoint",
     "decode_state",
     "decode_trajectory",
     "decode_waypoints",
     "encode_command",
+    "encode_plan",
     "encode_setpoint",
     "encode_state",
     "encode_status",
     "encode_trajectory",
     "encode_waypoints",
+    "json_schemas",
     "keys",
 ]
 
@@ -88,6 +106,7 @@ STATE_KEYS = ("t", "position", "velocity", "attitude", "setpoint", "error", "mod
 STATE_SIG_DIGITS = 6  # significant digits of the state vectors
 STATE_TIME_DECIMALS = 6  # state time is rounded to microseconds, not significant digits
 DEFAULT_VEHICLE = "uav1"
+FLOAT_MAX = 1.7976931348623157e308  # the largest finite float: "finite" in JSON Schema
 
 _SHORT = 64  # longest user-supplied text echoed into an error message
 
@@ -102,142 +121,6 @@ class SchemaError(ValueError):
 
     def __reduce__(self) -> tuple[type[SchemaError], tuple[str, str]]:
         return (type(self), (self.field, self.message))
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-class _NonFinite:
-    """Stand-in for a NaN/Infinity literal so the refusal can name the field it sits in."""
-
-    __slots__ = ("literal",)
-
-    def __init__(self, literal: str) -> None:
-        self.literal = literal
-
-
-def _short(text: str) -> str:
-    return text if len(text) <= _SHORT else text[: _SHORT - 1] + "…"
-
-
-def _type(value: Any) -> str:
-    """JSON type name of a decoded value, for error messages."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "bool"
-    if isinstance(value, int | float | _NonFinite):
-        return "number"
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, list):
-        return "array"
-    if isinstance(value, dict):
-        return "object"
-    return type(value).__name__
-
-
-def _join(prefix: str, key: str) -> str:
-    return f"{prefix}.{_short(key)}" if prefix else _short(key)
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise SchemaError(PAYLOAD_FIELD, f"duplicate key {_short(key)!r}")
-        out[key] = value
-    return out
-
-
-def _reject_constant(literal: str) -> Any:
-    raise SchemaError(PAYLOAD_FIELD, f"{literal} is not allowed (numbers must be finite)")
-
-
-def _load(raw: bytes | bytearray | memoryview | str, *, locate_non_finite: bool = True) -> Any:
-    """Size-check, UTF-8-decode and JSON-parse a raw payload."""
-    if isinstance(raw, str):
-        if len(raw) > MAX_PAYLOAD_BYTES:
-            raise SchemaError(PAYLOAD_FIELD, f"payload exceeds {MAX_PAYLOAD_BYTES} bytes")
-        try:
-            data = raw.encode("utf-8")
-        except UnicodeEncodeError:
-            raise SchemaError(PAYLOAD_FIELD, "payload is not valid UTF-8") from None
-    elif isinstance(raw, bytes | bytearray | memoryview):
-        data = bytes(raw)
-    else:
-        raise SchemaError(PAYLOAD_FIELD, f"expected bytes or str, got {type(raw).__name__}")
-    if len(data) > MAX_PAYLOAD_BYTES:
-        raise SchemaError(PAYLOAD_FIELD, f"payload exceeds {MAX_PAYLOAD_BYTES} bytes")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise SchemaError(PAYLOAD_FIELD, f"payload is not valid UTF-8 (byte {exc.start})") from None
-    constant: Callable[[str], Any] = _NonFinite if locate_non_finite else _reject_constant
-    try:
-        return json.loads(text, parse_constant=constant, object_pairs_hook=_no_duplicates)
-    except SchemaError:
-        raise
-    except json.JSONDecodeError as exc:
-        msg = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
-        raise SchemaError(PAYLOAD_FIELD, msg) from None
-    except (ValueError, RecursionError) as exc:  # e.g. int digit limit, absurd nesting
-        raise SchemaError(PAYLOAD_FIELD, f"not valid JSON: {_short(str(exc))}") from None
-
-
-def _object(
-    value: Any, field: str, allowed: Iterable[str], required: Iterable[str] = ()
-) -> dict[str, Any]:
-    """Check that ``value`` is an object with only ``allowed`` and all ``required`` keys."""
-    if not isinstance(value, dict):
-        if not field:
-            raise SchemaError(PAYLOAD_FIELD, f"top level must be a JSON object, got {_type(value)}")
-        raise SchemaError(field, f"expected an object, got {_type(value)}")
-    allowed = frozenset(allowed)
-    for key in value:
-        if key not in allowed:
-            raise SchemaError(_join(field, key), "unknown field")
-    for key in required:
-        if key not in value:
-            raise SchemaError(_join(field, key), "missing required field")
-    return value
-
-
-def _number(value: Any, field: str) -> float:
-    """A finite JSON number (int or float, not bool) as a float."""
-    if isinstance(value, _NonFinite):
-        raise SchemaError(field, f"{value.literal} is not allowed (numbers must be finite)")
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SchemaError(field, f"expected a number, got {_type(value)}")
-    try:
-        out = float(value)
-    except OverflowError:
-        raise SchemaError(field, "number is too large") from None
-    if not math.isfinite(out):
-        raise SchemaError(field, "number is too large")
-    return out
-
-
-def _vec3(value: Any, field: str, limit: float | None = None, unit: str = "") -> Vec3:
-    """Exactly three finite numbers, optionally each bounded by ``|v_i| <= limit``."""
-    if not isinstance(value, list):
-        raise SchemaError(field, f"expected an array of 3 numbers, got {_type(value)}")
-    if len(value) != 3:
-        raise SchemaError(field, f"expected 3 numbers, got {len(value)}")
-    out = []
-    for i, item in enumerate(value):
-        num = _number(item, f"{field}[{i}]")
-        if limit is not None and abs(num) > limit:
-            raise SchemaError(f"{field}[{i}]", f"{num!r} exceeds the limit of ±{limit:g} {unit}")
-        out.append(num)
-    return (out[0], out[1], out[2])
-
-
-def _yaw(value: Any, field: str) -> float:
-    yaw = _number(value, field)
-    if abs(yaw) > MAX_YAW:
-        raise SchemaError(field, f"{yaw!r} rad exceeds the limit |yaw| <= 4π ({MAX_YAW:.6g})")
-    return yaw
 
 
 # --------------------------------------------------------------------------- flight volume
@@ -296,15 +179,11 @@ class FlightVolume:
 DEFAULT_VOLUME = FlightVolume()
 
 
-def _position(value: Any, field: str, volume: FlightVolume) -> Vec3:
-    return volume.check(_vec3(value, field), field)
-
-
 # --------------------------------------------------------------------------- commands
+# What a decoded command is (frozen; msgspec Structs only because they are cheap to build).
 
 
-@dataclass(frozen=True)
-class SetpointCommand:
+class SetpointCommand(Struct, frozen=True):
     """``quadctl/<v>/setpoint``: a position reference with optional feed-forward terms."""
 
     position: Vec3
@@ -313,24 +192,21 @@ class SetpointCommand:
     acceleration: Vec3 | None = None
 
 
-@dataclass(frozen=True)
-class Waypoint:
+class Waypoint(Struct, frozen=True):
     """One waypoint of a ``quadctl/<v>/waypoints`` command."""
 
     position: Vec3
     yaw: float = 0.0
 
 
-@dataclass(frozen=True)
-class WaypointsCommand:
+class WaypointsCommand(Struct, frozen=True):
     """``quadctl/<v>/waypoints``: 1..MAX_WAYPOINTS waypoints flown at ``speed`` m/s."""
 
     waypoints: tuple[Waypoint, ...]
     speed: float = DEFAULT_SPEED
 
 
-@dataclass(frozen=True)
-class TrajectoryCommand:
+class TrajectoryCommand(Struct, frozen=True):
     """``quadctl/<v>/trajectory``: a named trajectory.
 
     ``helix`` is the paper's path and takes no parameters.  ``hover`` holds ``position``
@@ -345,70 +221,409 @@ class TrajectoryCommand:
 
 Command = SetpointCommand | WaypointsCommand | TrajectoryCommand
 
-_SETPOINT_FIELDS = ("position", "yaw", "velocity", "acceleration")
-_WAYPOINTS_FIELDS = ("waypoints", "speed")
-_WAYPOINT_FIELDS = ("position", "yaw")
-_TRAJECTORY_FIELDS = {"helix": ("type",), "hover": ("type", "position", "yaw")}
 
 Raw = bytes | bytearray | memoryview | str
 
 
+# --------------------------------------------------------------------------- the wire contract
+
+Number = Annotated[float, Meta(ge=-FLOAT_MAX, le=FLOAT_MAX, description="a finite number")]
+Position = Annotated[
+    tuple[Number, Number, Number],
+    Meta(description="[x, y, z] m, ENU world frame, inside the controller's flight volume"),
+]
+Yaw = Annotated[
+    float, Meta(ge=-MAX_YAW, le=MAX_YAW, description="heading, rad (ENU, 0 = east); default 0")
+]
+Velocity = Annotated[
+    tuple[
+        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
+        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
+        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
+    ],
+    Meta(description="velocity feed-forward [vx, vy, vz], m/s"),
+]
+Acceleration = Annotated[
+    tuple[
+        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
+        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
+        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
+    ],
+    Meta(description="acceleration feed-forward [ax, ay, az], m/s²"),
+]
+StateVector = Annotated[
+    list[Number | None],
+    Meta(min_length=3, max_length=3, description="3 numbers; null if not finite"),
+]
+
+
+class SetpointPayload(Struct, forbid_unknown_fields=True, frozen=True):
+    """quadctl/<v>/setpoint: fly to a position (with optional feed-forward terms)."""
+
+    position: Position
+    yaw: Yaw | UnsetType = UNSET
+    velocity: Velocity | UnsetType = UNSET
+    acceleration: Acceleration | UnsetType = UNSET
+
+
+class WaypointPayload(Struct, forbid_unknown_fields=True, frozen=True):
+    """One waypoint."""
+
+    position: Position
+    yaw: Yaw | UnsetType = UNSET
+
+
+class WaypointsPayload(Struct, forbid_unknown_fields=True, frozen=True):
+    """quadctl/<v>/waypoints: fly through the waypoints on a smooth (C2) path at `speed`."""
+
+    waypoints: Annotated[list[WaypointPayload], Meta(min_length=1, max_length=MAX_WAYPOINTS)]
+    speed: (
+        Annotated[float, Meta(gt=0.0, le=MAX_SPEED, description="cruise speed, m/s; default 1")]
+        | UnsetType
+    ) = UNSET
+
+
+class HelixPayload(Struct, tag="helix", tag_field="type", forbid_unknown_fields=True):
+    """The paper's helix (scenario I), from where the vehicle is; takes no parameters."""
+
+
+class HoverPayload(Struct, tag="hover", tag_field="type", forbid_unknown_fields=True):
+    """Hold `position` (default: where the reference is now) with heading `yaw`."""
+
+    position: Position | UnsetType = UNSET
+    yaw: Yaw | UnsetType = UNSET
+
+
+TrajectoryPayload = HelixPayload | HoverPayload
+
+
+class AckPayload(Struct, forbid_unknown_fields=True):
+    """The reply to a command sent as a query: `ok`, and `error` exactly when it is false."""
+
+    ok: bool
+    error: str | UnsetType = UNSET
+
+
+class NearestPayload(Struct):
+    """The closest other vehicle of a fleet."""
+
+    vehicle: str
+    distance_m: Number
+
+
+class StatePayload(Struct):
+    """quadctl/<v>/state, at the controller's --state-rate: the vehicle as the controller
+    sees it. Vectors keep 6 significant digits; keys not listed may be added (ignore them)."""
+
+    t: Annotated[Number | None, Meta(description="plant time, s (µs resolution)")]
+    position: StateVector
+    velocity: StateVector
+    attitude: Annotated[StateVector, Meta(description="[roll, pitch, yaw], rad")]
+    setpoint: Annotated[StateVector, Meta(description="reference position, m")]
+    error: Annotated[StateVector, Meta(description="reference minus position, m")]
+    mode: Annotated[str, Meta(description="the flight mode")]
+    motors: (
+        Annotated[list[Number | None], Meta(min_length=4, max_length=4, description="rad/s")]
+        | UnsetType
+    ) = UNSET
+    link: (
+        Annotated[
+            dict[str, Any],
+            Meta(description="plant link health: states_per_s, loss, age_p50_ms, age_p99_ms…"),
+        ]
+        | UnsetType
+    ) = UNSET
+    nearest: NearestPayload | UnsetType = UNSET
+    sliding: (
+        Annotated[dict[str, Any], Meta(description="sliding-mode internals (s_o, ξ^e, …)")]
+        | UnsetType
+    ) = UNSET
+
+
+class StatusPayload(Struct):
+    """quadctl/<v>/status: an event. Events: accepted (kind, …), rejected (kind, error),
+    trajectory_finished, waypoint_reached, mission_item_reached, failsafe (reason),
+    link_degraded / link_recovered (the link's health), separation (vehicle, distance_m),
+    and the flight's notices (reason). Each event carries its own extra fields."""
+
+    event: Annotated[str, Meta(min_length=1)]
+
+
+class PlanPayload(Struct):
+    """quadctl/<v>/plan: where this vehicle's reference will be, [t, x, y, z] in the
+    plant's time (s, m), for the fleet's separation monitors."""
+
+    samples: list[tuple[Number, Number, Number, Number]]
+
+
+# --------------------------------------------------------------------------- judging
+
+
+class _NonFinite:
+    """Stand-in for a NaN/Infinity literal (or an overflowing number) on the slow path, so
+    the refusal can name the field it sits in."""
+
+    __slots__ = ("literal",)
+
+    def __init__(self, literal: str) -> None:
+        self.literal = literal
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= _SHORT else text[: _SHORT - 1] + "…"
+
+
+def _type(value: Any) -> str:
+    """JSON type name of a decoded value, for error messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int | float | _NonFinite):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list):
+        return "array"
+    if isinstance(value, dict):
+        return "object"
+    return type(value).__name__
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise SchemaError(PAYLOAD_FIELD, f"duplicate key {_short(key)!r}")
+        out[key] = value
+    return out
+
+
+def _float_or_marker(text: str) -> float | _NonFinite:
+    value = float(text)
+    return value if math.isfinite(value) else _NonFinite(text)
+
+
+def _bytes(raw: Raw) -> bytes:
+    """The payload's bytes, size-checked before anything is parsed."""
+    if isinstance(raw, str):
+        if len(raw) > MAX_PAYLOAD_BYTES:
+            raise SchemaError(PAYLOAD_FIELD, f"payload exceeds {MAX_PAYLOAD_BYTES} bytes")
+        try:
+            data = raw.encode("utf-8")
+        except UnicodeEncodeError:
+            raise SchemaError(PAYLOAD_FIELD, "payload is not valid UTF-8") from None
+    elif isinstance(raw, bytes | bytearray | memoryview):
+        data = bytes(raw)
+    else:
+        raise SchemaError(PAYLOAD_FIELD, f"expected bytes or str, got {type(raw).__name__}")
+    if len(data) > MAX_PAYLOAD_BYTES:
+        raise SchemaError(PAYLOAD_FIELD, f"payload exceeds {MAX_PAYLOAD_BYTES} bytes")
+    return data
+
+
+def _load(data: bytes, locate_non_finite: bool) -> Any:
+    """The slow path's parse (standard library): duplicate keys refused, NaN/Infinity and
+    overflowing numbers kept as markers to be named where they sit (or refused outright)."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SchemaError(PAYLOAD_FIELD, f"payload is not valid UTF-8 (byte {exc.start})") from None
+
+    def refuse(literal: str) -> Any:
+        raise SchemaError(PAYLOAD_FIELD, f"{literal} is not allowed (numbers must be finite)")
+
+    marker: Callable[[str], Any] = _NonFinite if locate_non_finite else refuse
+    try:
+        return json.loads(
+            text,
+            parse_constant=marker,
+            parse_float=_float_or_marker,
+            object_pairs_hook=_no_duplicates,
+        )
+    except SchemaError:
+        raise
+    except json.JSONDecodeError as exc:
+        msg = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        raise SchemaError(PAYLOAD_FIELD, msg) from None
+    except (ValueError, RecursionError) as exc:  # e.g. int digit limit, absurd nesting
+        raise SchemaError(PAYLOAD_FIELD, f"not valid JSON: {_short(str(exc))}") from None
+
+
+_KEY_END = re.compile(rb'"\s+:')
+
+
+def _keys_unique(data: bytes, keys: int) -> bool:
+    """True when no key can have been given twice in a payload that decoded to a value
+    holding ``keys`` keys.  With no escape and no blank between a quote and a colon, every
+    key ends in the two bytes ``":`` and nothing else does (a string value followed by a
+    colon is not JSON), so the payload holds exactly ``data.count(b'":')`` keys; a payload
+    that is not so plain only goes to the slow path."""
+    if b"\\" in data or _KEY_END.search(data):
+        return False
+    return data.count(b'":') == keys
+
+
+_ERROR = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>.*)`)?$", re.DOTALL)
+_STEP = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_UNITS = {"velocity": " m/s", "acceleration": " m/s²", "speed": " m/s", "yaw": " rad"}
+
+
+def _at(obj: Any, path: str) -> Any:
+    """The element of a parsed payload at a msgspec path such as `.waypoints[3].position`."""
+    for key, index in _STEP.findall(path):
+        obj = obj[key] if key else obj[int(index)]
+    return obj
+
+
+def _leaf(path: str) -> str:
+    names = [key for key, _ in _STEP.findall(path) if key]
+    return names[-1] if names else ""
+
+
+def _refusal(error: msgspec.ValidationError, obj: Any) -> SchemaError:
+    """msgspec's refusal in this module's words, at this module's path."""
+    match = _ERROR.match(str(error))
+    what, path = match["what"], match["path"] or ""
+    field = path.lstrip(".")
+    value = _at(obj, path)
+    if what.startswith(("Object contains unknown field", "Object missing required field")):
+        name = _short(what.split("`")[1])
+        field = f"{field}.{name}" if field else name
+        unknown = what.startswith("Object contains")
+        return SchemaError(field, "unknown field" if unknown else "missing required field")
+    if isinstance(value, _NonFinite):
+        literal = value.literal
+        if literal in ("NaN", "Infinity", "-Infinity"):
+            return SchemaError(field, f"{literal} is not allowed (numbers must be finite)")
+        return SchemaError(field, "number is too large")
+    if what == "Number out of range":
+        return SchemaError(field, "number is too large")
+    if what.startswith("Expected `object`"):
+        if not field:
+            return SchemaError(
+                PAYLOAD_FIELD, f"top level must be a JSON object, got {_type(value)}"
+            )
+        return SchemaError(field, f"expected an object, got {_type(value)}")
+    if what.startswith("Expected `array` of length"):
+        if _leaf(path) == "waypoints" and not field.endswith("]"):
+            if not value:
+                return SchemaError(field, "expected at least 1 waypoint, got 0")
+            return SchemaError(field, f"{len(value)} waypoints exceed the limit of {MAX_WAYPOINTS}")
+        size = re.search(r"length \D*(\d+)", what)[1]
+        return SchemaError(field, f"expected {size} numbers, got {len(value)}")
+    if what.startswith("Expected `array`"):
+        if field == "waypoints":
+            return SchemaError(field, f"expected an array of waypoints, got {_type(value)}")
+        if field == "samples":
+            return SchemaError(field, f"expected an array of [t, x, y, z], got {_type(value)}")
+        size = 4 if _leaf(path) == "motors" or field.startswith("samples") else 3
+        return SchemaError(field, f"expected an array of {size} numbers, got {_type(value)}")
+    bound = re.fullmatch(r"Expected `float` (<=|>=|<|>) (\S+)", what)
+    if bound:
+        op, limit, unit = bound[1], float(bound[2]), _UNITS.get(_leaf(path), "")
+        if abs(limit) == FLOAT_MAX:
+            return SchemaError(field, "number is too large")
+        if _leaf(path) == "yaw":
+            return SchemaError(
+                field, f"{value!r} rad exceeds the limit |yaw| <= 4π ({MAX_YAW:.6g})"
+            )
+        return SchemaError(field, f"must be {op} {limit:g}{unit}, got {value!r}")
+    if what.startswith("Invalid value") and _leaf(path) == "type":
+        names = ", ".join(TRAJECTORY_TYPES)
+        return SchemaError(field, f"unknown trajectory type {_short(value)!r}; allowed: {names}")
+    expected = re.match(r"Expected `(\w+)`", what)
+    if expected:
+        name = {"float": "a number", "str": "a string", "bool": "a bool"}.get(expected[1])
+        return SchemaError(field, f"expected {name or expected[1]}, got {_type(value)}")
+    return SchemaError(field or PAYLOAD_FIELD, _short(what))
+
+
+class _Judge:
+    """Decode a payload into a wire Struct: msgspec's fast path, the slow path when that
+    refuses or a key may be duplicated (see the module's docstring)."""
+
+    def __init__(self, payload: Any, locate_non_finite: bool = True) -> None:
+        self.type = payload
+        self.decoder = msgspec.json.Decoder(payload)
+        self.locate_non_finite = locate_non_finite
+
+    def __call__(self, raw: Raw, keys: Callable[[Any], int]) -> Any:
+        """The payload's wire value; ``keys`` counts the keys a decoded value holds."""
+        data = _bytes(raw)
+        try:
+            value = self.decoder.decode(data)
+        except (msgspec.MsgspecError, ValueError):  # ValueError: e.g. not UTF-8
+            pass
+        else:
+            if _keys_unique(data, keys(value)):
+                return value
+        obj = _load(data, self.locate_non_finite)
+        try:
+            return msgspec.convert(obj, self.type)
+        except msgspec.ValidationError as exc:
+            raise _refusal(exc, obj) from None
+
+
+def _keys(value: Struct) -> int:
+    """How many keys a flat wire Struct was given: its set fields (and its tag)."""
+    fields = sum(getattr(value, name) is not UNSET for name in value.__struct_fields__)
+    return fields + (value.__struct_config__.tag is not None)
+
+
+def _yaw(value: float | UnsetType) -> float:
+    return 0.0 if value is UNSET else value
+
+
+# --------------------------------------------------------------------------- decoders
+
+_SETPOINT = _Judge(SetpointPayload)
+_WAYPOINTS = _Judge(WaypointsPayload)
+_TRAJECTORY = _Judge(TrajectoryPayload)
+_ACK = _Judge(AckPayload, locate_non_finite=False)
+_OBJECT = _Judge(dict[str, Any], locate_non_finite=False)
+_PLAN = _Judge(PlanPayload)
+
+
 def decode_setpoint(raw: Raw, volume: FlightVolume = DEFAULT_VOLUME) -> SetpointCommand:
     """Decode and validate a setpoint payload."""
-    obj = _object(_load(raw), "", _SETPOINT_FIELDS, ("position",))
-    position = _position(obj["position"], "position", volume)
-    yaw = _yaw(obj.get("yaw", 0.0), "yaw")
-    velocity = acceleration = None
-    if "velocity" in obj:
-        velocity = _vec3(obj["velocity"], "velocity", MAX_VELOCITY, "m/s")
-    if "acceleration" in obj:
-        acceleration = _vec3(obj["acceleration"], "acceleration", MAX_ACCELERATION, "m/s²")
-    return SetpointCommand(position, yaw, velocity, acceleration)
+    wire = _SETPOINT(raw, _keys)
+    velocity = None if wire.velocity is UNSET else wire.velocity
+    acceleration = None if wire.acceleration is UNSET else wire.acceleration
+    position = volume.check(wire.position, "position")
+    return SetpointCommand(position, _yaw(wire.yaw), velocity, acceleration)
+
+
+def _waypoints_keys(payload: WaypointsPayload) -> int:
+    points = payload.waypoints
+    yaws = sum(point.yaw is not UNSET for point in points)
+    return _keys(payload) + len(points) + yaws
 
 
 def decode_waypoints(raw: Raw, volume: FlightVolume = DEFAULT_VOLUME) -> WaypointsCommand:
     """Decode and validate a waypoints payload."""
-    obj = _object(_load(raw), "", _WAYPOINTS_FIELDS, ("waypoints",))
-    items = obj["waypoints"]
-    if not isinstance(items, list):
-        raise SchemaError("waypoints", f"expected an array of waypoints, got {_type(items)}")
-    if not items:
-        raise SchemaError("waypoints", "expected at least 1 waypoint, got 0")
-    if len(items) > MAX_WAYPOINTS:
-        raise SchemaError(
-            "waypoints", f"{len(items)} waypoints exceed the limit of {MAX_WAYPOINTS}"
-        )
+    wire = _WAYPOINTS(raw, _waypoints_keys)
+    x_max, y_max, z_min, z_max = volume.x_max, volume.y_max, volume.z_min, volume.z_max
     waypoints = []
-    for i, item in enumerate(items):
-        where = f"waypoints[{i}]"
-        wp = _object(item, where, _WAYPOINT_FIELDS, ("position",))
-        position = _position(wp["position"], f"{where}.position", volume)
-        waypoints.append(Waypoint(position, _yaw(wp.get("yaw", 0.0), f"{where}.yaw")))
-    speed = _number(obj.get("speed", DEFAULT_SPEED), "speed")
-    if speed <= 0.0:
-        raise SchemaError("speed", f"must be > 0 m/s, got {speed!r}")
-    if speed > MAX_SPEED:
-        raise SchemaError("speed", f"{speed!r} m/s exceeds the limit of {MAX_SPEED:g} m/s")
+    for i, point in enumerate(wire.waypoints):
+        position = point.position
+        x, y, z = position
+        if not (-x_max <= x <= x_max and -y_max <= y <= y_max and z_min <= z <= z_max):
+            volume.check(position, f"waypoints[{i}].position")
+        waypoints.append(Waypoint(position, 0.0 if point.yaw is UNSET else point.yaw))
+    speed = DEFAULT_SPEED if wire.speed is UNSET else wire.speed
     return WaypointsCommand(tuple(waypoints), speed)
 
 
 def decode_trajectory(raw: Raw, volume: FlightVolume = DEFAULT_VOLUME) -> TrajectoryCommand:
     """Decode and validate a named-trajectory payload."""
-    allowed = {key for fields in _TRAJECTORY_FIELDS.values() for key in fields}
-    obj = _object(_load(raw), "", allowed, ("type",))
-    kind = obj["type"]
-    if not isinstance(kind, str):
-        raise SchemaError("type", f"expected a string, got {_type(kind)}")
-    if kind not in _TRAJECTORY_FIELDS:
-        names = ", ".join(TRAJECTORY_TYPES)
-        raise SchemaError("type", f"unknown trajectory type {_short(kind)!r}; allowed: {names}")
-    for key in obj:
-        if key not in _TRAJECTORY_FIELDS[kind]:
-            raise SchemaError(key, f"unknown field for trajectory type {kind!r}")
+    wire = _TRAJECTORY(raw, _keys)
+    if isinstance(wire, HelixPayload):
+        return TrajectoryCommand("helix")
     position = None
-    if "position" in obj:
-        position = _position(obj["position"], "position", volume)
-    return TrajectoryCommand(kind, position, _yaw(obj.get("yaw", 0.0), "yaw"))
+    if wire.position is not UNSET:
+        position = volume.check(wire.position, "position")
+    return TrajectoryCommand("hover", position, _yaw(wire.yaw))
 
 
 _DECODERS: dict[str, Callable[[Raw, FlightVolume], Command]] = {
@@ -519,20 +734,14 @@ def ack_error(message: str) -> bytes:
 
 def decode_ack(raw: Raw) -> tuple[bool, str | None]:
     """Parse a query reply into ``(ok, error)``; raise SchemaError if malformed."""
-    obj = _object(_load(raw, locate_non_finite=False), "", ("ok", "error"), ("ok",))
-    ok = obj["ok"]
-    if not isinstance(ok, bool):
-        raise SchemaError("ok", f"expected a bool, got {_type(ok)}")
-    if ok:
-        if "error" in obj:
+    ack = _ACK(raw, _keys)
+    if ack.ok:
+        if ack.error is not UNSET:
             raise SchemaError("error", "not allowed when ok is true")
         return True, None
-    if "error" not in obj:
+    if ack.error is UNSET:
         raise SchemaError("error", "missing required field")
-    error = obj["error"]
-    if not isinstance(error, str):
-        raise SchemaError("error", f"expected a string, got {_type(error)}")
-    return False, error
+    return False, ack.error
 
 
 # --------------------------------------------------------------------------- state/status
@@ -602,30 +811,22 @@ def encode_state(
     return _dumps(obj)
 
 
-def _state_vec(value: Any, field: str, n: int) -> None:
-    if not isinstance(value, list) or len(value) != n:
-        raise SchemaError(field, f"expected an array of {n} numbers")
-    for i, item in enumerate(value):
-        if item is not None:
-            _number(item, f"{field}[{i}]")
+def _key_count(value: Any) -> int:
+    """How many keys a parsed JSON value holds, at every level."""
+    if isinstance(value, dict):
+        return len(value) + sum(_key_count(item) for item in value.values())
+    if isinstance(value, list):
+        return sum(_key_count(item) for item in value)
+    return 0
 
 
 def decode_state(raw: Raw) -> dict[str, Any]:
-    """Parse a state payload, checking the required keys; extra keys are kept."""
-    obj = _load(raw, locate_non_finite=False)
-    if not isinstance(obj, dict):
-        raise SchemaError(PAYLOAD_FIELD, f"top level must be a JSON object, got {_type(obj)}")
-    for key in STATE_KEYS:
-        if key not in obj:
-            raise SchemaError(key, "missing required field")
-    if obj["t"] is not None:
-        _number(obj["t"], "t")
-    for key in ("position", "velocity", "attitude", "setpoint", "error"):
-        _state_vec(obj[key], key, 3)
-    if not isinstance(obj["mode"], str):
-        raise SchemaError("mode", f"expected a string, got {_type(obj['mode'])}")
-    if "motors" in obj:
-        _state_vec(obj["motors"], "motors", 4)
+    """Parse a state payload, checking it against StatePayload; extra keys are kept."""
+    obj = _OBJECT(raw, _key_count)
+    try:
+        msgspec.convert(obj, StatePayload)
+    except msgspec.ValidationError as exc:
+        raise _refusal(exc, obj) from None
     return obj
 
 
@@ -655,6 +856,82 @@ def encode_status(event: str, **fields: Any) -> bytes:
     return _dumps({"event": event, **_sanitize(fields)})
 
 
+# --------------------------------------------------------------------------- JSON Schema
+
+SCHEMA_NAMES = ("setpoint", "waypoints", "trajectory", "ack", "state", "status", "plan")
+_PAYLOADS: dict[str, Any] = {
+    "setpoint": SetpointPayload,
+    "waypoints": WaypointsPayload,
+    "trajectory": TrajectoryPayload,
+    "ack": AckPayload,
+    "state": StatePayload,
+    "status": StatusPayload,
+    "plan": PlanPayload,
+}
+_BEYOND_SCHEMA = (
+    "Also enforced, not expressible in JSON Schema (which judges a parsed document): "
+    f"a payload is at most {MAX_PAYLOAD_BYTES} bytes of UTF-8, a key appears at most once "
+    "in an object, and NaN/Infinity are not JSON."
+)
+_ACK_RULE = {  # `error` exactly when `ok` is false: beyond what msgspec's schema says
+    "if": {"properties": {"ok": {"const": True}}},
+    "then": {"not": {"required": ["error"]}},
+    "else": {"required": ["error"]},
+}
+
+
+def _bound_positions(node: Any, volume: FlightVolume) -> None:
+    """Put the flight volume's bounds on every `position` of a generated schema."""
+    if isinstance(node, list):
+        for item in node:
+            _bound_positions(item, volume)
+        return
+    if not isinstance(node, dict):
+        return
+    position = node.get("properties", {}).get("position")
+    if position is not None and "prefixItems" in position:
+        x, y, z = position["prefixItems"]
+        x.update(minimum=-volume.x_max, maximum=volume.x_max)
+        y.update(minimum=-volume.y_max, maximum=volume.y_max)
+        z.update(minimum=volume.z_min, maximum=volume.z_max)
+        position["description"] = (
+            "[x, y, z] m, ENU world frame, inside the controller's flight volume "
+            f"(here |x| <= {volume.x_max:g}, |y| <= {volume.y_max:g}, "
+            f"{volume.z_min:g} <= z <= {volume.z_max:g}; `quadctl controller --flight-volume`)"
+        )
+    for item in node.values():
+        _bound_positions(item, volume)
+
+
+def json_schemas(volume: FlightVolume = DEFAULT_VOLUME) -> dict[str, dict[str, Any]]:
+    """The JSON Schema (draft 2020-12) of every payload, by name (SCHEMA_NAMES): the
+    three commands, the reply to a command query (`ack`), state, status and plan; command
+    positions bounded by ``volume``."""
+    out = {}
+    for name in SCHEMA_NAMES:
+        schema = msgspec.json.schema(_PAYLOADS[name])
+        _bound_positions(schema, volume)
+        if name == "ack":
+            schema["$defs"]["AckPayload"].update(_ACK_RULE)
+        key = (
+            "a query on quadctl/<vehicle>/{setpoint,waypoints,trajectory}"
+            if name == "ack"
+            else f"quadctl/<vehicle>/{name}"
+        )
+        out[name] = {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": f"quadctl {name}",
+            "description": f"The payload of {key}. {_BEYOND_SCHEMA}",
+            **schema,
+        }
+    return out
+
+
+def encode_schemas(volume: FlightVolume = DEFAULT_VOLUME) -> bytes:
+    """The reply of the queryable quadctl/<v>/schema: {name: JSON Schema, ...}."""
+    return _dumps(json_schemas(volume))
+
+
 # --------------------------------------------------------------------------- key expressions
 
 _VEHICLE_RE = re.compile(r"[A-Za-z0-9_-]+")
@@ -672,12 +949,22 @@ class Keys:
     status: str = _dc_field(init=False)
     alive: str = _dc_field(init=False)
     plan: str = _dc_field(init=False)
+    schema: str = _dc_field(init=False)
 
     def __post_init__(self) -> None:
         name = self.vehicle
         if not isinstance(name, str) or _VEHICLE_RE.fullmatch(name) is None:
             raise ValueError(f"invalid vehicle name {name!r}: use letters, digits, '_' or '-'")
-        for attr in ("setpoint", "waypoints", "trajectory", "state", "status", "alive", "plan"):
+        for attr in (
+            "setpoint",
+            "waypoints",
+            "trajectory",
+            "state",
+            "status",
+            "alive",
+            "plan",
+            "schema",
+        ):
             object.__setattr__(self, attr, f"quadctl/{name}/{attr}")
 
     def command(self, kind: str) -> str:
@@ -704,15 +991,8 @@ def encode_plan(samples: Sequence[Sequence[float]]) -> bytes:
 
 
 def decode_plan(raw: Raw) -> list[tuple[float, float, float, float]]:
-    obj = _load(raw)
-    if not isinstance(obj, dict) or not isinstance(obj.get("samples"), list):
-        raise SchemaError("samples", "expected an object with an array of [t, x, y, z]")
-    out = []
-    for i, item in enumerate(obj["samples"]):
-        if not isinstance(item, list) or len(item) != 4:
-            raise SchemaError(f"samples[{i}]", "expected [t, x, y, z]")
-        out.append(tuple(_number(v, f"samples[{i}][{k}]") for k, v in enumerate(item)))
-    return out
+    """Parse a plan payload into its [t, x, y, z] samples."""
+    return _PLAN(raw, _keys).samples
 
 
 def keys(vehicle: str = DEFAULT_VEHICLE) -> Keys:

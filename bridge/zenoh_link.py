@@ -173,6 +173,8 @@ class ControllerLink:
             self._entities.append(
                 session.declare_queryable(key, lambda query, kind=kind: self._on_query(kind, query))
             )
+        self._schemas = schemas.encode_schemas(volume)  # with this controller's volume
+        self._entities.append(session.declare_queryable(keys.schema, self._on_schema_query))
         self._token = session.liveliness().declare_token(keys.alive)
         self._plan = session.declare_publisher(keys.plan)
 
@@ -229,6 +231,12 @@ class ControllerLink:
                 query.drop()
 
         self._on_command(kind, cmd, done)
+
+    def _on_schema_query(self, query: zenoh.Query) -> None:
+        """quadctl/<v>/schema: the JSON Schema of every payload, {name: schema}."""
+        with contextlib.suppress(zenoh.ZError):  # the asker or the session has gone
+            query.reply(query.key_expr, self._schemas)
+            query.drop()
 
     def _settled(self, kind: str, ok: bool, error: str | None) -> None:
         if ok:

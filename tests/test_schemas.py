@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import pickle
@@ -346,7 +345,7 @@ def test_trajectory_decode():
 
 def test_commands_are_frozen():
     cmd = decode_setpoint(b'{"position":[1,2,3]}')
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):
         cmd.yaw = 1.0  # type: ignore[misc]
 
 
@@ -485,21 +484,21 @@ def test_ack_from_schema_error():
     assert decode_ack(ack_error(str(info.value))) == (False, "position: missing required field")
 
 
-@pytest.mark.parametrize(
-    ("raw", "field"),
-    [
-        (b"nope", PAYLOAD_FIELD),
-        (b"[true]", PAYLOAD_FIELD),
-        (b"{}", "ok"),
-        (b'{"ok":"yes"}', "ok"),
-        (b'{"ok":1}', "ok"),
-        (b'{"ok":false}', "error"),
-        (b'{"ok":false,"error":3}', "error"),
-        (b'{"ok":true,"error":"x"}', "error"),
-        (b'{"ok":true,"extra":1}', "extra"),
-        (b'{"ok":false,"error":NaN}', PAYLOAD_FIELD),
-    ],
-)
+BAD_ACKS = [
+    (b"nope", PAYLOAD_FIELD),
+    (b"[true]", PAYLOAD_FIELD),
+    (b"{}", "ok"),
+    (b'{"ok":"yes"}', "ok"),
+    (b'{"ok":1}', "ok"),
+    (b'{"ok":false}', "error"),
+    (b'{"ok":false,"error":3}', "error"),
+    (b'{"ok":true,"error":"x"}', "error"),
+    (b'{"ok":true,"extra":1}', "extra"),
+    (b'{"ok":false,"error":NaN}', PAYLOAD_FIELD),
+]
+
+
+@pytest.mark.parametrize(("raw", "field"), BAD_ACKS)
 def test_malformed_ack_refused(raw, field):
     with pytest.raises(SchemaError) as info:
         decode_ack(raw)
@@ -569,19 +568,19 @@ def test_encode_state_refuses_wrong_length(over):
         encode_state(**state_args(**over))
 
 
-@pytest.mark.parametrize(
-    ("mutate", "field"),
-    [
-        (lambda s: s.pop("mode"), "mode"),
-        (lambda s: s.pop("t"), "t"),
-        (lambda s: s.pop("error"), "error"),
-        (lambda s: s.update(mode=3), "mode"),
-        (lambda s: s.update(position=[1, 2]), "position"),
-        (lambda s: s.update(velocity=[1, "2", 3]), "velocity[1]"),
-        (lambda s: s.update(t=True), "t"),
-        (lambda s: s.update(motors=[1, 2, 3]), "motors"),
-    ],
-)
+BAD_STATES = [
+    (lambda s: s.pop("mode"), "mode"),
+    (lambda s: s.pop("t"), "t"),
+    (lambda s: s.pop("error"), "error"),
+    (lambda s: s.update(mode=3), "mode"),
+    (lambda s: s.update(position=[1, 2]), "position"),
+    (lambda s: s.update(velocity=[1, "2", 3]), "velocity[1]"),
+    (lambda s: s.update(t=True), "t"),
+    (lambda s: s.update(motors=[1, 2, 3]), "motors"),
+]
+
+
+@pytest.mark.parametrize(("mutate", "field"), BAD_STATES)
 def test_decode_state_refuses_bad_state(mutate, field):
     state = json.loads(encode_state(**state_args()))
     mutate(state)

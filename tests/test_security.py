@@ -19,6 +19,7 @@ from pymavlink import mavutil
 from sitl_harness import CLI, Client, Listener, free_tcp_port, free_udp_port, start_plant
 
 from bridge import mavlink as wire
+from bridge import schemas
 from bridge.frames import LocalTangentPlane
 from bridge.signing import Signer, load_key
 from bridge.zenoh_link import make_config
@@ -331,6 +332,10 @@ def test_only_the_sender_moves_the_vehicle_through_the_secured_router(daemons, s
         replies = list(watcher.get("quadctl/uav1/setpoint", payload=b'{"position":[3,3,3]}',
                                    timeout=2.0))  # fmt: skip
         assert not [r for r in replies if r.ok is not None]
+        # It may read the published schemas.
+        replies = [r.ok for r in watcher.get("quadctl/uav1/schema", timeout=5.0) if r.ok]
+        assert len(replies) == 1
+        assert json.loads(replies[0].payload.to_bytes()) == schemas.json_schemas()
         time.sleep(0.5)
         sub.undeclare()
         # The sender's command is taken and flown.

@@ -250,3 +250,41 @@ def test_send_without_a_controller_exits_2():
     r = send(endpoint, "setpoint", "0", "0", "1", "--timeout", "1")
     assert r.returncode == 2
     assert "no controller answered" in r.stderr
+
+
+def test_the_controller_publishes_its_schemas_with_its_flight_volume(daemons):
+    """quadctl/<v>/schema answers with the JSON Schema of every payload, its positions
+    bounded by this controller's --flight-volume, and the controller judges as it says."""
+    from jsonschema import Draft202012Validator
+
+    port, endpoint = free_udp_port(), f"tcp/127.0.0.1:{free_tcp_port()}"
+    start_plant(daemons, port)
+    controller = start_controller(
+        daemons, port, "--zenoh-endpoint", endpoint, "--flight-volume", "5,5,0.5,10"
+    )
+    controller.wait_line("controller: zenoh on")
+    volume = schemas.FlightVolume(5, 5, 0.5, 10)
+    client = Client(endpoint)
+    try:
+        client.latest_state()
+        replies = [r.ok for r in client.session.get(KEYS.schema, timeout=5.0) if r.ok]
+        assert len(replies) == 1 and str(replies[0].key_expr) == KEYS.schema
+        published = json.loads(replies[0].payload.to_bytes())
+        assert published == schemas.json_schemas(volume)
+        setpoint = Draft202012Validator(published["setpoint"])
+        inside, above = (1.0, -1.0, 9.0), (1.0, -1.0, 20.0)  # 20 m: inside the default volume
+        for position, taken in ((inside, True), (above, False)):
+            payload = schemas.encode_setpoint(position)
+            assert setpoint.is_valid(json.loads(payload)) is taken
+            ok, error = client.ask("setpoint", payload)
+            assert ok is taken, error
+    finally:
+        client.close()
+    r = subprocess.run(
+        [*CLI, "schema", "setpoint", "--live", "--zenoh-endpoint", endpoint, "--timeout", "10"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == schemas.json_schemas(volume)["setpoint"]

@@ -1,4 +1,4 @@
-"""`quadctl send` and `quadctl watch`: a zenoh client of a running controller (SPEC §5).
+"""`quadctl send`, `watch` and `schema`: a zenoh client of a running controller (SPEC §5).
 
 `send` puts the command as a zenoh query and waits for the controller's acknowledgement:
 exit 0 when it was taken, 1 with the controller's error when refused, 2 when no
@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 import time
 from pathlib import Path
 
 from bridge import schemas
 from bridge.zenoh_link import DEFAULT_ENDPOINT, make_config, open_session
-from quadctl.cli.options import positive_float, positive_int
+from quadctl.cli.options import flight_volume, positive_float, positive_int
 
 EXIT_TAKEN, EXIT_REFUSED, EXIT_NO_ANSWER = 0, 1, 2
 
@@ -253,8 +254,57 @@ def _watched(shown: int, key: str) -> int:
     return 0
 
 
+def _ask_schemas(args) -> dict | None:
+    """The schemas a running controller publishes on quadctl/<v>/schema, or None."""
+    key = schemas.keys(args.vehicle).schema
+    session = _client_session(args)
+    try:
+        deadline = time.monotonic() + args.timeout
+        while (remaining := deadline - time.monotonic()) > 0:  # the first get may race
+            for reply in session.get(key, timeout=remaining):
+                if reply.ok is not None:
+                    return json.loads(reply.ok.payload.to_bytes())
+            time.sleep(0.1)
+    finally:
+        session.close()
+    return None
+
+
+def cmd_schema(args) -> int:
+    unknown = sorted(set(args.names) - set(schemas.SCHEMA_NAMES))
+    if unknown:
+        allowed = ", ".join(schemas.SCHEMA_NAMES)
+        print(
+            f"quadctl schema: error: no schema {unknown[0]!r}; allowed: {allowed}", file=sys.stderr
+        )
+        return EXIT_NO_ANSWER
+    if args.live:
+        found = _ask_schemas(args)
+        if found is None:
+            key = schemas.keys(args.vehicle).schema
+            print(
+                f"quadctl schema: no controller answered on {key} within {args.timeout:g} s",
+                file=sys.stderr,
+            )
+            return EXIT_NO_ANSWER
+    else:
+        found = schemas.json_schemas(args.flight_volume or schemas.DEFAULT_VOLUME)
+    chosen = {name: found[name] for name in args.names or found}
+    if args.out is None:
+        one = chosen[args.names[0]] if len(args.names) == 1 else chosen
+        print(json.dumps(one, indent=2, ensure_ascii=False))
+        return 0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, schema in chosen.items():
+        path = out / f"{name}.json"
+        path.write_text(json.dumps(schema, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        print(path)
+    return 0
+
+
 def add_client_parsers(sub) -> None:
-    """Register `send` and `watch` on the main parser's subparsers."""
+    """Register `send`, `watch` and `schema` on the main parser's subparsers."""
     p = sub.add_parser(
         "send",
         help="send a setpoint, waypoints or a trajectory over zenoh",
@@ -324,3 +374,28 @@ def add_client_parsers(sub) -> None:
         "redrawn in place on a terminal, plain lines otherwise; --count N tables",
     )
     p.set_defaults(func=cmd_watch)
+
+    names = ", ".join(schemas.SCHEMA_NAMES)
+    p = sub.add_parser(
+        "schema",
+        help="print or write the JSON Schema of every zenoh payload",
+        description="The JSON Schema (draft 2020-12) of the payloads on quadctl/<vehicle>/... "
+        f"({names}; `ack` is the reply to a command sent as a query), from this quadctl "
+        "or, with --live, as a running controller publishes them on quadctl/<vehicle>/schema "
+        "(its own flight volume in the position bounds). `quadctl schema --out docs/schemas` "
+        "writes the repository's copies.",
+    )
+    p.add_argument("names", nargs="*", metavar="NAME", help=f"only these: {names}")
+    p.add_argument("--out", metavar="DIR", help="write DIR/NAME.json instead of printing")
+    p.add_argument(
+        "--flight-volume",
+        type=flight_volume,
+        metavar="XMAX,YMAX,ZMIN,ZMAX",
+        help="the position bounds to publish (default 100,100,0,100, the controller's default)",
+    )
+    p.add_argument("--live", action="store_true", help="ask a running controller over zenoh")
+    add_zenoh_options(p, "client")
+    p.add_argument(
+        "--timeout", type=positive_float, default=5.0, help="--live: seconds to wait (default 5)"
+    )
+    p.set_defaults(func=cmd_schema)

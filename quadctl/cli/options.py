@@ -185,3 +185,15 @@ def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
         print(text, flush=True)
     except BrokenPipeError:  # the reader (e.g. `up`, interrupted) has gone: nothing to tell
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # as the docs advise
+
+
+def flight_volume(text: str):
+    """`XMAX,YMAX,ZMIN,ZMAX` in metres -> bridge.schemas.FlightVolume."""
+    from bridge.schemas import FlightVolume
+
+    try:
+        return FlightVolume(*(float(p) for p in text.split(",")))
+    except (TypeError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(
+            f"expected XMAX,YMAX,ZMIN,ZMAX with 0 < XMAX, 0 < YMAX, ZMIN < ZMAX: {exc}"
+        ) from None

@@ -25,6 +25,7 @@ from quadctl.cli.options import (
     add_substeps,
     add_vehicle_file,
     emit_metrics,
+    flight_volume,
     load_flight_params,
     non_negative_float,
     non_negative_int,
@@ -89,18 +90,6 @@ def _add_home(p: argparse.ArgumentParser) -> None:
         metavar="LAT,LON,ALT",
         help="geodetic origin of the local frame (default 47.397742,8.545594,488)",
     )
-
-
-def flight_volume(text: str):
-    """`XMAX,YMAX,ZMIN,ZMAX` in metres -> bridge.schemas.FlightVolume."""
-    from bridge.schemas import FlightVolume
-
-    try:
-        return FlightVolume(*(float(p) for p in text.split(",")))
-    except (TypeError, ValueError) as exc:
-        raise argparse.ArgumentTypeError(
-            f"expected XMAX,YMAX,ZMIN,ZMAX with 0 < XMAX, 0 < YMAX, ZMIN < ZMAX: {exc}"
-        ) from None
 
 
 def _add_zenoh(p: argparse.ArgumentParser) -> None:
