@@ -7,7 +7,10 @@
    the run / steps), next to the bare UDP round trip between two Python processes measured
    in the same run (before and after the flight), and their ratio. The round trip is
    measured twice: with blocking sockets (the plain number) and with quadctl's link
-   (poll `LOCKSTEP_SPIN_S`, then block), the like-for-like comparison.
+   (poll `LOCKSTEP_SPIN_S`, then block), the like-for-like comparison. Then the step's
+   floor (issue 14), all from this run: the plant's model step and the controller's law
+   step (p50, in process, bench_offline.py's loop) and two polled one-way datagrams (the
+   polled round trip), and step / floor.
 2. Real time at 500 Hz: period jitter p50/p99 (|actual period − nominal|) and missed
    deadlines (ticks more than half a period late), from the plant's summary.
 3. At the plant: in lockstep the latency, state sent -> its command received, p50/p99; in
@@ -21,6 +24,9 @@ import socket
 import subprocess
 import sys
 import time
+
+import numpy as np
+from bench_offline import per_step_times
 
 from bridge.link import LOCKSTEP_SPIN_S, Link
 
@@ -152,11 +158,14 @@ def fly(seconds: float, realtime: bool, spin_ms: float | None) -> dict[str, str]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lockstep-seconds", type=float, default=30.0, help="default 30")
-    ap.add_argument("--realtime-seconds", type=float, default=60.0, help="default 60")
+    ap.add_argument(
+        "--realtime-seconds", type=float, default=60.0, help="default 60; 0: lockstep only"
+    )
     ap.add_argument("--spin-ms", type=float, help="the real-time plant's --spin-ms")
     args = ap.parse_args()
 
     print("1. lockstep SITL, two processes, 500 Hz")
+    ctrl_us, plant_us = (float(np.median(us)) for us in per_step_times(1))
     before = round_trip_us(None), round_trip_us(LOCKSTEP_SPIN_S)
     lock = fly(args.lockstep_seconds, False, None)
     after = round_trip_us(None), round_trip_us(LOCKSTEP_SPIN_S)
@@ -177,6 +186,18 @@ def main() -> None:
         f"   round trip, quadctl link (spin {LOCKSTEP_SPIN_S * 1e3:g} ms) {rtt_spin:.1f} µs: "
         f"step / that = {step_us / rtt_spin:.2f}"
     )
+    floor = plant_us + ctrl_us + rtt_spin
+    print(
+        f"   floor                {floor:7.1f} µs  = plant step {plant_us:.1f} + controller "
+        f"step {ctrl_us:.1f} + 2 × polled one-way {0.5 * rtt_spin:.1f} (p50s, this run)"
+    )
+    print(f"   step / floor         {step_us / floor:7.2f}  (aim ≤ 1.5)")
+    if args.realtime_seconds <= 0:
+        print(
+            f"   at the plant, state -> command: p50 {lock['latency_p50_us']} µs, "
+            f"p99 {lock['latency_p99_us']} µs"
+        )
+        return
 
     spin = f", --spin-ms {args.spin_ms:g}" if args.spin_ms is not None else ""
     print(f"2. real time, 500 Hz, {args.realtime_seconds:g} s{spin}")

@@ -90,9 +90,13 @@ class Link:
         self.peer: tuple | None = None
         self._sock: socket.socket | None = None
         self._server = False
+        self._destination: tuple | None = None
         if self.datagram:
             self._sock = conn.port  # non-blocking, as mavutil leaves it
             self._server = conn.udp_server
+            if not self._server and not conn.broadcast:  # udpout: one fixed destination
+                host, port = conn.destination_addr
+                self._destination = (socket.gethostbyname(host), port)
         self.sent = 0
         self.received = 0
         self.signer, self.verifier = signing if signing is not None else (None, None)
@@ -175,11 +179,15 @@ class Link:
         yet, no route) are dropped too, as on any UDP link."""
         if self.signer is not None:
             frame = self.signer.sign(frame)
-        if self.is_server:
-            if self.peer is None:
+        if self._server:
+            address = self.peer
+            if address is None:
                 return frame
+        else:
+            address = self._destination  # None: not UDP, or a broadcast
+        if address is not None:  # UDP: the socket's own sendto, one syscall
             try:
-                self._sock.sendto(frame, self.peer)
+                self._sock.sendto(frame, address)
             except OSError:
                 return frame
         else:

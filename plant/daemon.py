@@ -273,8 +273,6 @@ class SimulatedVehicle:
     def send_state(self) -> None:
         plant = self.plant
         state = plant.state()
-        if self.truth is not None:
-            self.truth.append(state)
         force = specific_force(plant) if self.cfg.accelerometer else (0.0, 0.0, 0.0)
         self._frame = self._encode(self.mav, self.ltp, state, force)
         self._awaited = wire.sim_time_usec(state.t)
@@ -284,6 +282,8 @@ class SimulatedVehicle:
         self._resend_wait = self._resend_timeout()
         self.resend_at = self.sent_at + self._resend_wait
         self.link.send(self._frame)
+        if self.truth is not None:  # while the controller computes
+            self.truth.append(state)
 
     def resend(self, now: float) -> None:
         """Lockstep: the state again (its command is overdue); the next wait doubles."""

@@ -251,6 +251,7 @@ class ReferenceManager:
         self._rate = 1.0  # simulated seconds per wall second, measured
         self._clock: tuple[float, float] | None = None
         self._watched: Trajectory | None = None
+        self._is_mission = self._is_waypoints = False  # what _watched is
         self._items: list[tuple[int, float]] = []  # a mission's (item, time reached)
         self._next_waypoint = 0
         self._finished = False
@@ -393,17 +394,19 @@ class ReferenceManager:
                 self._cv.notify_all()
 
     def _watch(self, active: Trajectory, t: float) -> None:
-        if active is not self._watched:
+        if active is not self._watched:  # classified once: isinstance of a Protocol is slow
             self._watched, self._next_waypoint, self._finished = active, 0, False
-            if isinstance(active, MissionTrajectory):  # in the order they are reached
+            self._is_mission = isinstance(active, MissionTrajectory)
+            self._is_waypoints = isinstance(active, MinimumJerkWaypoints)
+            if self._is_mission:  # in the order they are reached
                 self._items = sorted(active.item_times.items(), key=lambda it: (it[1], it[0]))
-        if isinstance(active, MissionTrajectory):
+        if self._is_mission:
             items = self._items
             while self._next_waypoint < len(items) and t >= items[self._next_waypoint][1]:
                 index, at = items[self._next_waypoint]
                 self.events.append({"event": "mission_item_reached", "index": index, "t": at})
                 self._next_waypoint += 1
-        elif isinstance(active, MinimumJerkWaypoints):
+        elif self._is_waypoints:
             times = active.waypoint_times
             while self._next_waypoint < len(times) and t >= times[self._next_waypoint]:
                 self.events.append(

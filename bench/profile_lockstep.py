@@ -1,0 +1,158 @@
+"""Where a lockstep SITL step's time goes, on both sides (issue 14).
+
+    python bench/profile_lockstep.py [--seconds 20] [--side controller|plant|both]
+
+One side runs in this process with a timer around each piece of its step (the real daemon,
+its methods wrapped: perf_counter_ns before and after, ≈ 0.2 µs a wrap); the other side is
+an ordinary `quadctl` process. Scenario I helix at 500 Hz, GCS off, zenoh on (the
+controller's default). Prints µs per step for every piece (inclusive: a piece's time holds
+the pieces listed under it) and the mean step. The wraps cost a little: the mean step here
+is a few µs above bench_sitl.py's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import functools
+import socket
+import subprocess
+import sys
+import time
+
+CLI = [sys.executable, "-m", "quadctl"]
+SPENT: collections.Counter[str] = collections.Counter()
+CALLS: collections.Counter[str] = collections.Counter()
+
+
+def timed(owner, name: str, label: str) -> None:
+    """Wrap owner.name so each call's wall time adds to SPENT[label]."""
+    inner = getattr(owner, name)
+    clock = time.perf_counter_ns
+
+    @functools.wraps(inner)
+    def wrapper(*args, **kwargs):
+        start = clock()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            SPENT[label] += clock() - start
+            CALLS[label] += 1
+
+    setattr(owner, name, wrapper)
+
+
+CONTROLLER_PIECES = [  # (module, owner, attribute, label); indentation = inside the one above
+    ("bridge.link", "Link", "recv", "wait for the state (poll, then block) + recvfrom"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "_handle", "handle the datagram"),
+    ("bridge.mavlink", "Decoder", "feed", "  MAVLink parse (CRC, unpack)"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "_on_state", "  on_state"),
+    ("bridge.mavlink", None, "state_from_hil_state", "    HIL_STATE -> VehicleState (frames)"),
+    ("quadctl.flight.link_clock", "LinkHealth", "on_state", "    link health"),
+    ("quadctl.flight.computer", "FlightComputer", "measure", "    measure (estimator)"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "_send", "    send (the step's output)"),
+    ("quadctl.flight.computer", "FlightComputer", "command", "      command (mode, law, mixer)"),
+    ("quadctl.control.cascade", "CascadedController", "step", "        the law's step"),
+    ("bridge.mavlink", None, "encode_actuator_controls", "      encode HIL_ACTUATOR_CONTROLS"),
+    ("bridge.link", "Link", "send", "      sendto (+ tlog/signing)"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "_after_step", "      after the send"),
+    ("quadctl.record", "Recorder", "append", "        record"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "_publish", "        zenoh state (50 Hz)"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "link_health", "          link health snapshot"),
+    ("quadctl.control.cascade", "CascadedController", "sliding", "          sliding internals"),
+    ("bridge.schemas", None, "encode_state", "          encode the state (JSON)"),
+    ("bridge.zenoh_link", "ControllerLink", "publish_state", "          zenoh put"),
+    ("quadctl.flight.daemon", "ControllerDaemon", "service", "periodic service"),
+]
+PLANT_PIECES = [
+    ("bridge.link", "Link", "recv", "wait for the command (poll, then block) + recvfrom"),
+    ("plant.daemon", "SimulatedVehicle", "handle", "handle the datagram"),
+    ("bridge.mavlink", "Decoder", "feed", "  MAVLink parse (CRC, unpack)"),
+    ("plant.daemon", "SimulatedVehicle", "_on_command", "  on_command"),
+    ("plant.daemon", "SimulatedVehicle", "step", "step"),
+    ("plant.dynamics", "Quadrotor", "step", "  model (RK4)"),
+    ("plant.daemon", "SimulatedVehicle", "send_state", "send the state"),
+    ("plant.dynamics", "Quadrotor", "state", "  the state"),
+    ("plant.daemon", None, "specific_force", "  specific force"),
+    ("bridge.mavlink", None, "encode_hil_state", "  encode HIL_STATE"),
+    ("bridge.link", "Link", "send", "  sendto"),
+    ("plant.daemon", "PlantDaemon", "_heartbeat", "heartbeat check"),
+]
+
+
+def instrument(pieces) -> list[str]:
+    import importlib
+
+    labels = []
+    for module, owner, attribute, label in pieces:
+        target = importlib.import_module(module)
+        timed(getattr(target, owner) if owner else target, attribute, label)
+        labels.append(label)
+    return labels
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def report(side: str, labels: list[str], steps: int, wall_s: float) -> None:
+    print(f"{side}: {steps} steps, mean step {wall_s / steps * 1e6:.1f} µs (wall time / steps)")
+    for label in labels:
+        per_step = SPENT[label] / steps / 1e3
+        print(f"   {label:<56} {per_step:7.2f} µs  ({CALLS[label] / steps:.2f} calls a step)")
+
+
+def profile(side: str, seconds: float) -> None:
+    from quadctl.cli.main import main as quadctl_main
+
+    SPENT.clear()
+    CALLS.clear()
+    port = free_port()
+    duration = ["--duration", str(seconds)]
+    plant_args = ["plant", "--listen", f"udpin:127.0.0.1:{port}", *duration]
+    controller_args = ["controller", "--plant", f"udpout:127.0.0.1:{port}", "--gcs", "none"]
+    controller_args += ["--trajectory", "helix", *duration]
+    if side == "controller":
+        other = subprocess.Popen([*CLI, *plant_args], stderr=subprocess.PIPE, text=True)
+        other.stderr.readline()  # listening
+        labels = instrument(CONTROLLER_PIECES)
+    else:
+        labels = instrument(PLANT_PIECES)
+        other = None
+    try:
+        if other is None:
+            other = subprocess.Popen(
+                [*CLI, *controller_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+            )
+        start = time.perf_counter()
+        quadctl_main(controller_args if side == "controller" else plant_args)
+        wall = time.perf_counter() - start
+        other.wait(timeout=60)
+    finally:
+        if other.poll() is None:
+            other.kill()
+            other.wait()
+    steps = round(seconds * 500)
+    # the loop's own wall time from the first state to the last: the wait holds startup
+    report(side, labels, steps, wall)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="simulated (default 20)")
+    parser.add_argument("--side", choices=("controller", "plant", "both"), default="both")
+    args = parser.parse_args()
+    for side in ("controller", "plant") if args.side == "both" else (args.side,):
+        if args.side == "both":  # one side per process: the wraps stay on one side
+            subprocess.run(
+                [sys.executable, __file__, "--side", side, "--seconds", str(args.seconds)],
+                check=True,
+            )
+        else:
+            profile(side, args.seconds)
+
+
+if __name__ == "__main__":
+    main()
