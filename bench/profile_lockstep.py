@@ -1,6 +1,6 @@
 """Where a lockstep SITL step's time goes, on both sides (issue 14).
 
-    python bench/profile_lockstep.py [--seconds 20] [--side controller|plant|both]
+    python bench/profile_lockstep.py [--seconds 20] [--side controller|plant|both|warm]
 
 One side runs in this process with a timer around each piece of its step (the real daemon,
 its methods wrapped: perf_counter_ns before and after, ≈ 0.2 µs a wrap); the other side is
@@ -8,6 +8,11 @@ an ordinary `quadctl` process. Scenario I helix at 500 Hz, GCS off, zenoh on (th
 controller's default). Prints µs per step for every piece (inclusive: a piece's time holds
 the pieces listed under it) and the mean step. The wraps cost a little: the mean step here
 is a few µs above bench_sitl.py's.
+
+`--side warm` (also printed after `both`): the same pieces of work in one process, in a
+loop that does nothing else (a 10 s helix: plant, flight computer, codec), median µs a call:
+what a step must do at the least, against which the daemons' figures show what the loops,
+the sockets and cold caches add.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import argparse
 import collections
 import functools
 import socket
+import statistics
 import subprocess
 import sys
 import time
@@ -139,11 +145,97 @@ def profile(side: str, seconds: float) -> None:
     report(side, labels, steps, wall)
 
 
+def warm(seconds: float = 10.0) -> None:
+    """Median µs of each necessary piece of a step, in a loop doing nothing else."""
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from bridge import mavlink as wire
+    from bridge.frames import DEFAULT_HOME, LocalTangentPlane
+    from plant.daemon import specific_force
+    from plant.dynamics import Quadrotor
+    from quadctl.flight.computer import EstimatorSettings, FlightComputer
+    from quadctl.params import load_gains, load_vehicle
+
+    vehicle = load_vehicle()
+    fc = FlightComputer(vehicle, load_gains("tuned", 1), "helix", estimator=EstimatorSettings())
+    plant, ltp, omega_max = Quadrotor(vehicle, fc.dt), LocalTangentPlane(DEFAULT_HOME), 1100.0
+    plant_mav, ctrl_mav = wire.new_mavlink(1, 1), wire.new_mavlink(1, 1)
+    decoder = wire.Decoder(ctrl_mav)
+    times: dict[str, list[int]] = collections.defaultdict(list)
+    clock = time.perf_counter_ns
+    law_step = fc.law.step
+
+    def timed_law(state, ref):
+        start = clock()
+        out = law_step(state, ref)
+        times["controller: the law's step (floor)"].append(clock() - start)
+        return out
+
+    fc.law.step = timed_law
+    try:
+        for _ in range(round(seconds / fc.dt)):
+            t0 = clock()
+            state = plant.state()
+            t1 = clock()
+            force = specific_force(plant)
+            t2 = clock()
+            frame = wire.encode_hil_state(plant_mav, ltp, state, force)
+            t3 = clock()
+            ((_, values, _),) = decoder.feed(frame)
+            t4 = clock()
+            seen = wire.state_from_hil_state(values, ltp)
+            t5 = clock()
+            fc.measure(seen, wire.specific_force_from(values))
+            t6 = clock()
+            out = fc.command(seen.t)
+            t7 = clock()
+            command = wire.encode_actuator_controls(
+                ctrl_mav, values[0], out.omega, omega_max, True, True
+            )
+            t8 = clock()
+            ((_, v, _),) = decoder.feed(command)
+            omega = wire.actuator_command(v, omega_max)[0]
+            t9 = clock()
+            plant.step(omega)
+            t10 = clock()
+            for label, ns in (
+                ("plant: the state", t1 - t0),
+                ("plant: specific force", t2 - t1),
+                ("plant: encode HIL_STATE", t3 - t2),
+                ("controller: MAVLink parse", t4 - t3),
+                ("controller: HIL_STATE -> VehicleState", t5 - t4),
+                ("controller: measure (estimator, checks)", t6 - t5),
+                ("controller: command (mode, reference, law)", t7 - t6),
+                ("controller: encode HIL_ACTUATOR_CONTROLS", t8 - t7),
+                ("plant: parse the command", t9 - t8),
+                ("plant: model step (floor)", t10 - t9),
+            ):
+                times[label].append(ns)
+    finally:
+        fc.close()
+    median = {label: statistics.median(ns) / 1e3 for label, ns in times.items()}
+    median["controller: command, beyond the law"] = (
+        median.pop("controller: command (mode, reference, law)")
+        - median["controller: the law's step (floor)"]
+    )
+    floor = median["plant: model step (floor)"] + median["controller: the law's step (floor)"]
+    rest = sum(us for label, us in median.items() if "(floor)" not in label)
+    print(f"warm, one process, {len(times['plant: the state'])} steps: median µs a call")
+    for label, us in sorted(median.items()):
+        print(f"   {label:<56} {us:7.2f}")
+    print(f"   the floor's two computations {floor:.1f} µs; the rest of the work {rest:.1f} µs")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated (default 20)")
-    parser.add_argument("--side", choices=("controller", "plant", "both"), default="both")
+    sides = ("controller", "plant", "both", "warm")
+    parser.add_argument("--side", choices=sides, default="both")
     args = parser.parse_args()
+    if args.side == "warm":
+        warm()
+        return
     for side in ("controller", "plant") if args.side == "both" else (args.side,):
         if args.side == "both":  # one side per process: the wraps stay on one side
             subprocess.run(
@@ -152,6 +244,8 @@ def main() -> None:
             )
         else:
             profile(side, args.seconds)
+    if args.side == "both":
+        warm()
 
 
 if __name__ == "__main__":
