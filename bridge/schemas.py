@@ -13,7 +13,9 @@ length) or ``"waypoints[3].position[2]"`` (a bad or out-of-volume component).  P
 the payload as a whole (too large, not UTF-8, not JSON, duplicate key, top level not an
 object) use the field ``"<payload>"``.  Rules:
 
-* unknown fields are refused at every level; unknown fields are reported before missing ones;
+* unknown fields are refused at every level; unknown fields are reported before missing ones
+  (a trajectory's ``type`` is read first);
+* a string holding an escaped unpaired surrogate (``"\\ud800"``) is not Unicode: refused;
 * numbers are JSON ints or floats, never ``true``/``false``; NaN, ``Infinity`` and numbers that
   overflow a float (``1e400``) are refused;
 * optional fields are omitted to take their default; ``null`` is refused;
@@ -304,13 +306,6 @@ class AckPayload(Struct, forbid_unknown_fields=True):
     error: str | UnsetType = UNSET
 
 
-class NearestPayload(Struct):
-    """The closest other vehicle of a fleet."""
-
-    vehicle: str
-    distance_m: Number
-
-
 class StatePayload(Struct):
     """quadctl/<v>/state, at the controller's --state-rate: the vehicle as the controller
     sees it. Vectors keep 6 significant digits; keys not listed may be added (ignore them)."""
@@ -326,18 +321,14 @@ class StatePayload(Struct):
         Annotated[list[Number | None], Meta(min_length=4, max_length=4, description="rad/s")]
         | UnsetType
     ) = UNSET
-    link: (
-        Annotated[
-            dict[str, Any],
-            Meta(description="plant link health: states_per_s, loss, age_p50_ms, age_p99_ms…"),
-        ]
-        | UnsetType
-    ) = UNSET
-    nearest: NearestPayload | UnsetType = UNSET
-    sliding: (
-        Annotated[dict[str, Any], Meta(description="sliding-mode internals (s_o, ξ^e, …)")]
-        | UnsetType
-    ) = UNSET
+    # informative, not checked (a reader ignores what it does not know):
+    link: Annotated[
+        Any, Meta(description="plant link health: states_per_s, loss, age_p50_ms, age_p99_ms…")
+    ] = UNSET
+    nearest: Annotated[
+        Any, Meta(description="a fleet's closest other vehicle: {vehicle, distance_m}")
+    ] = UNSET
+    sliding: Annotated[Any, Meta(description="sliding-mode internals (s_o, ξ^e, …)")] = UNSET
 
 
 class StatusPayload(Struct):
@@ -433,14 +424,16 @@ def _load(data: bytes, locate_non_finite: bool) -> Any:
     def refuse(literal: str) -> Any:
         raise SchemaError(PAYLOAD_FIELD, f"{literal} is not allowed (numbers must be finite)")
 
-    marker: Callable[[str], Any] = _NonFinite if locate_non_finite else refuse
     try:
-        return json.loads(
-            text,
-            parse_constant=marker,
-            parse_float=_float_or_marker,
-            object_pairs_hook=_no_duplicates,
-        )
+        if locate_non_finite:
+            return json.loads(
+                text,
+                parse_constant=_NonFinite,
+                parse_float=_float_or_marker,
+                object_pairs_hook=_no_duplicates,
+            )
+        # inf from an overflow stays inf: the bounds of a checked number refuse it
+        return json.loads(text, parse_constant=refuse, object_pairs_hook=_no_duplicates)
     except SchemaError:
         raise
     except json.JSONDecodeError as exc:
@@ -464,16 +457,37 @@ def _keys_unique(data: bytes, keys: int) -> bool:
     return data.count(b'":') == keys
 
 
-_ERROR = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>.*)`)?$", re.DOTALL)
+_AT = re.compile(r" - at `\$((?:\.[A-Za-z_]\w*|\[\d+\])*)`$")  # msgspec's path, at the end
+_UNKNOWN = "Object contains unknown field `"
 _STEP = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_NOWHERE = object()
 _UNITS = {"velocity": " m/s", "acceleration": " m/s²", "speed": " m/s", "yaw": " rad"}
 
 
 def _at(obj: Any, path: str) -> Any:
-    """The element of a parsed payload at a msgspec path such as `.waypoints[3].position`."""
-    for key, index in _STEP.findall(path):
-        obj = obj[key] if key else obj[int(index)]
+    """The element of a parsed payload at a msgspec path such as `.waypoints[3].position`
+    (_NOWHERE if there is none)."""
+    try:
+        for key, index in _STEP.findall(path):
+            obj = obj[key] if key else obj[int(index)]
+    except (KeyError, IndexError, TypeError):
+        return _NOWHERE
     return obj
+
+
+def _split(message: str, obj: Any) -> tuple[str, str]:
+    """(what, path) of a msgspec error message. A key's own text may look like a path: an
+    unknown field is placed where the parsed payload holds a key of that name."""
+    at = _AT.search(message)
+    if at is None:
+        return message, ""
+    if (
+        message.startswith(_UNKNOWN)
+        and isinstance(obj, dict)
+        and message[len(_UNKNOWN) : -1] in obj
+    ):
+        return message, ""  # a key at the top whose name ends like a path
+    return message[: at.start()], at[1]
 
 
 def _leaf(path: str) -> str:
@@ -483,15 +497,16 @@ def _leaf(path: str) -> str:
 
 def _refusal(error: msgspec.ValidationError, obj: Any) -> SchemaError:
     """msgspec's refusal in this module's words, at this module's path."""
-    match = _ERROR.match(str(error))
-    what, path = match["what"], match["path"] or ""
+    what, path = _split(str(error), obj)
     field = path.lstrip(".")
     value = _at(obj, path)
-    if what.startswith(("Object contains unknown field", "Object missing required field")):
-        name = _short(what.split("`")[1])
+    if what.startswith((_UNKNOWN, "Object missing required field `")):
+        name = _short(what[what.index("`") + 1 : -1])
         field = f"{field}.{name}" if field else name
         unknown = what.startswith("Object contains")
         return SchemaError(field, "unknown field" if unknown else "missing required field")
+    if isinstance(value, _NotUnicode):
+        return SchemaError(field, "not Unicode text (an escaped unpaired surrogate)")
     if isinstance(value, _NonFinite):
         literal = value.literal
         if literal in ("NaN", "Infinity", "-Infinity"):
@@ -519,7 +534,7 @@ def _refusal(error: msgspec.ValidationError, obj: Any) -> SchemaError:
             return SchemaError(field, f"expected an array of [t, x, y, z], got {_type(value)}")
         size = 4 if _leaf(path) == "motors" or field.startswith("samples") else 3
         return SchemaError(field, f"expected an array of {size} numbers, got {_type(value)}")
-    bound = re.fullmatch(r"Expected `float` (<=|>=|<|>) (\S+)", what)
+    bound = re.fullmatch(r"Expected `float(?: \| null)?` (<=|>=|<|>) (\S+)", what)
     if bound:
         op, limit, unit = bound[1], float(bound[2]), _UNITS.get(_leaf(path), "")
         if abs(limit) == FLOAT_MAX:
@@ -553,16 +568,52 @@ class _Judge:
         data = _bytes(raw)
         try:
             value = self.decoder.decode(data)
-        except (msgspec.MsgspecError, ValueError):  # ValueError: e.g. not UTF-8
+        except (msgspec.MsgspecError, ValueError, RecursionError):  # e.g. not UTF-8, deep
             pass
         else:
             if _keys_unique(data, keys(value)):
                 return value
-        obj = _load(data, self.locate_non_finite)
+        return self.convert(_load(data, self.locate_non_finite))
+
+    def convert(self, obj: Any) -> Any:
+        """The slow path's judgement of a parsed payload (only SchemaError comes out)."""
         try:
             return msgspec.convert(obj, self.type)
         except msgspec.ValidationError as exc:
-            raise _refusal(exc, obj) from None
+            try:
+                refusal = _refusal(exc, obj)
+            except Exception:  # a refusal all the same, in msgspec's words
+                refusal = SchemaError(PAYLOAD_FIELD, _short(str(exc)))
+            raise refusal from None
+        except UnicodeError:  # an escaped lone surrogate: judged again with it marked
+            return self.convert(_mark_surrogates(obj))
+        except (ValueError, RecursionError) as exc:
+            raise SchemaError(PAYLOAD_FIELD, f"cannot be read: {_short(str(exc))}") from None
+
+
+class _NotUnicode:
+    """Stand-in for a string holding an escaped unpaired surrogate (msgspec cannot take
+    it), so the refusal can name the field it sits in."""
+
+    __slots__ = ()
+
+
+def _mark_surrogates(value: Any) -> Any:
+    """`value` with each string holding a lone surrogate marked, each such key escaped."""
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return _NotUnicode()
+        return value
+    if isinstance(value, dict):
+        return {
+            key.encode("utf-8", "backslashreplace").decode(): _mark_surrogates(item)
+            for key, item in value.items()
+        }
+    if isinstance(value, list):
+        return [_mark_surrogates(item) for item in value]
+    return value
 
 
 def _keys(value: Struct) -> int:
@@ -582,6 +633,7 @@ _WAYPOINTS = _Judge(WaypointsPayload)
 _TRAJECTORY = _Judge(TrajectoryPayload)
 _ACK = _Judge(AckPayload, locate_non_finite=False)
 _OBJECT = _Judge(dict[str, Any], locate_non_finite=False)
+_STATE = _Judge(StatePayload, locate_non_finite=False)
 _PLAN = _Judge(PlanPayload)
 
 
@@ -812,21 +864,22 @@ def encode_state(
 
 
 def _key_count(value: Any) -> int:
-    """How many keys a parsed JSON value holds, at every level."""
-    if isinstance(value, dict):
-        return len(value) + sum(_key_count(item) for item in value.values())
-    if isinstance(value, list):
-        return sum(_key_count(item) for item in value)
-    return 0
+    """How many keys a parsed JSON value holds, at every level (no recursion: any depth)."""
+    count, pending = 0, [value]
+    while pending:
+        item = pending.pop()
+        if isinstance(item, dict):
+            count += len(item)
+            pending.extend(item.values())
+        elif isinstance(item, list):
+            pending.extend(item)
+    return count
 
 
 def decode_state(raw: Raw) -> dict[str, Any]:
     """Parse a state payload, checking it against StatePayload; extra keys are kept."""
     obj = _OBJECT(raw, _key_count)
-    try:
-        msgspec.convert(obj, StatePayload)
-    except msgspec.ValidationError as exc:
-        raise _refusal(exc, obj) from None
+    _STATE.convert(obj)
     return obj
 
 

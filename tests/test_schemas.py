@@ -655,3 +655,38 @@ def test_bad_vehicle_name_refused(name):
         keys(name)
     with pytest.raises(ValueError):
         Keys(name)
+
+
+# ------------------------------------------------------------------ hostile input (found by a
+# differential fuzz of the stdlib decoder against the msgspec one)
+
+
+@pytest.mark.parametrize(
+    ("kind", "raw", "field"),
+    [
+        ("setpoint", '{"\\ud800":1}', "\\ud800"),  # an escaped lone surrogate, as a key
+        ("setpoint", '{"position":[0,"\\ud800",1]}', "position[1]"),  # and as a value
+        ("waypoints", '{"waypoints":[{"position":[0,0,1],"yaw":"\\udc00"}]}', "waypoints[0].yaw"),
+        ("trajectory", '{"type":"\\ud800"}', "type"),
+        ("setpoint", '{"position":[1,2,3],"x` - at `$.speed":1}', "x` - at `$.speed"),
+        ("setpoint", '{"posi`tion":[1,2,3]}', "posi`tion"),
+        ("trajectory", '{"type":"x - at `$.foo"}', "type"),
+        ("trajectory", '{"position":' + "[" * 3000 + "]" * 3000 + "}", PAYLOAD_FIELD),
+    ],
+)
+def test_hostile_payloads_are_refused_by_field_never_crash(kind, raw, field):
+    with pytest.raises(SchemaError) as info:
+        decode(kind, raw)
+    assert info.value.field == field
+
+
+def test_a_state_keeps_what_it_does_not_check():
+    state = json.loads(encode_state(**state_args()))
+    deep = json.dumps({**state, "link": {"a": [[[[[[[[[[[[[[[[[[[[[[]]]]]]]]]]]]]]]]]]]]]]}})
+    assert decode_state(
+        deep.replace("[[[[", "[" * 100 + "[[[[").replace("]]]]", "]" * 100 + "]]]]")
+    )
+    for extra in ({"link": None}, {"nearest": None}, {"sliding": [1]}, {"\ud800": 1}):
+        assert decode_state(json.dumps({**state, **extra})) is not None
+    overflow = json.dumps({**state, "link": {"loss": 1}}).replace('"loss": 1', '"loss": 1e400')
+    assert decode_state(overflow)["link"]["loss"] == math.inf
