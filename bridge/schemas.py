@@ -237,22 +237,16 @@ Position = Annotated[
 Yaw = Annotated[
     float, Meta(ge=-MAX_YAW, le=MAX_YAW, description="heading, rad (ENU, 0 = east); default 0")
 ]
-Velocity = Annotated[
-    tuple[
-        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
-        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
-        Annotated[float, Meta(ge=-MAX_VELOCITY, le=MAX_VELOCITY)],
-    ],
-    Meta(description="velocity feed-forward [vx, vy, vz], m/s"),
-]
-Acceleration = Annotated[
-    tuple[
-        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
-        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
-        Annotated[float, Meta(ge=-MAX_ACCELERATION, le=MAX_ACCELERATION)],
-    ],
-    Meta(description="acceleration feed-forward [ax, ay, az], m/s²"),
-]
+
+
+def _bounded_vec3(limit: float, description: str) -> Any:
+    """Three numbers, each within ±limit."""
+    component = Annotated[float, Meta(ge=-limit, le=limit)]
+    return Annotated[tuple[component, component, component], Meta(description=description)]
+
+
+Velocity = _bounded_vec3(MAX_VELOCITY, "velocity feed-forward [vx, vy, vz], m/s")
+Acceleration = _bounded_vec3(MAX_ACCELERATION, "acceleration feed-forward [ax, ay, az], m/s²")
 StateVector = Annotated[
     list[Number | None],
     Meta(min_length=3, max_length=3, description="3 numbers; null if not finite"),
