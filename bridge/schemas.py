@@ -691,8 +691,11 @@ def decode(kind: str, raw: Raw, volume: FlightVolume = DEFAULT_VOLUME) -> Comman
 # --------------------------------------------------------------------------- encoders
 
 
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+
+
 def _dumps(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode()
+    return _ENCODER.encode(obj).encode()
 
 
 def _finite(value: Any, name: str) -> float:
@@ -793,19 +796,16 @@ def decode_ack(raw: Raw) -> tuple[bool, str | None]:
 # --------------------------------------------------------------------------- state/status
 
 
-def _sig(value: float) -> float | None:
-    """Round to STATE_SIG_DIGITS significant digits; non-finite becomes None (JSON null)."""
-    x = float(value)
-    if not math.isfinite(x):
-        return None
-    return float(f"{x:.{STATE_SIG_DIGITS}g}")
+_SIG = {n: " ".join([f"%.{STATE_SIG_DIGITS}g"] * n) for n in (3, 4)}  # one format call a vector
 
 
 def _vec_state(value: Sequence[float], name: str, n: int = 3) -> list[float | None]:
-    items = list(value)
+    """The vector rounded to STATE_SIG_DIGITS significant digits; non-finite -> None."""
+    items = tuple(value)
     if len(items) != n:
         raise ValueError(f"{name} must have {n} components, got {len(items)}")
-    return [_sig(v) for v in items]
+    rounded = map(float, (_SIG[n] % items).split())
+    return [x if x - x == 0.0 else None for x in rounded]  # inf - inf, nan - nan: nan
 
 
 def encode_state(

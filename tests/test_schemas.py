@@ -7,6 +7,8 @@ import math
 import pickle
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bridge.schemas import (
     MAX_PAYLOAD_BYTES,
@@ -690,3 +692,11 @@ def test_a_state_keeps_what_it_does_not_check():
         assert decode_state(json.dumps({**state, **extra})) is not None
     overflow = json.dumps({**state, "link": {"loss": 1}}).replace('"loss": 1', '"loss": 1e400')
     assert decode_state(overflow)["link"]["loss"] == math.inf
+
+
+@settings(max_examples=300, derandomize=True)
+@given(st.lists(st.floats(width=64), min_size=3, max_size=3))
+def test_state_vectors_keep_six_significant_digits_non_finite_null(values):
+    expected = [float(f"{v:.6g}") if math.isfinite(v) else None for v in values]
+    state = json.loads(encode_state(**state_args(position=values, velocity=tuple(values))))
+    assert state["position"] == expected == state["velocity"]
