@@ -20,7 +20,9 @@ MAVLink's "unknown"); +/-inf saturates to the range limit.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -251,22 +253,38 @@ def _round_half_away(x: float) -> int:
     return r if x >= 0.0 else -r
 
 
+def int_field(
+    scale: float, bits: int, signed: bool = True, doc: str = ""
+) -> Callable[[float], int]:
+    """A converter: round(value * scale) saturated to the field's range; NaN -> 0,
+    +/-inf -> the limit (the range bound once: 9 of these run for every HIL_STATE)."""
+    lo, hi = int_range(bits, signed)
+
+    def convert(value: float) -> int:
+        x = value * scale
+        if x != x:  # NaN
+            return 0
+        if x >= hi:
+            return hi
+        if x <= lo:
+            return lo
+        return _round_half_away(x)
+
+    convert.__doc__ = doc
+    return convert
+
+
+@functools.lru_cache(maxsize=64)
+def _int_field(scale: float, bits: int, signed: bool) -> Callable[[float], int]:
+    return int_field(scale, bits, signed)
+
+
 def to_int_field(value: float, scale: float, bits: int, signed: bool = True) -> int:
     """round(value * scale) saturated to the field range; NaN -> 0, +/-inf -> limit."""
-    x = value * scale
-    if math.isnan(x):
-        return 0
-    lo, hi = int_range(bits, signed)
-    if x >= hi:
-        return hi
-    if x <= lo:
-        return lo
-    return _round_half_away(x)
+    return _int_field(scale, bits, signed)(value)
 
 
-def deg_to_degE7(deg: float) -> int:
-    """Degrees -> degE7 (int32), e.g. lat/lon."""
-    return to_int_field(deg, 1e7, 32)
+deg_to_degE7 = int_field(1e7, 32, doc="Degrees -> degE7 (int32), e.g. lat/lon.")
 
 
 def degE7_to_deg(value: int) -> float:
@@ -274,9 +292,7 @@ def degE7_to_deg(value: int) -> float:
     return value / 1e7
 
 
-def m_to_mm(m: float) -> int:
-    """Metres -> millimetres (int32), e.g. alt."""
-    return to_int_field(m, 1000.0, 32)
+m_to_mm = int_field(1000.0, 32, doc="Metres -> millimetres (int32), e.g. alt.")
 
 
 def mm_to_m(value: int) -> float:
@@ -284,9 +300,7 @@ def mm_to_m(value: int) -> float:
     return value / 1000.0
 
 
-def mps_to_cmps(mps: float) -> int:
-    """m/s -> cm/s (int16), e.g. HIL_STATE vx/vy/vz."""
-    return to_int_field(mps, 100.0, 16)
+mps_to_cmps = int_field(100.0, 16, doc="m/s -> cm/s (int16), e.g. HIL_STATE vx/vy/vz.")
 
 
 def cmps_to_mps(value: int) -> float:
@@ -294,9 +308,9 @@ def cmps_to_mps(value: int) -> float:
     return value / 100.0
 
 
-def accel_to_mG(accel: float) -> int:
-    """m/s^2 -> milli-g (int16) with g0 = 9.80665, e.g. HIL_STATE xacc/yacc/zacc."""
-    return to_int_field(accel, 1000.0 / G0, 16)
+accel_to_mG = int_field(
+    1000.0 / G0, 16, doc="m/s^2 -> milli-g (int16) with g0 = 9.80665, e.g. HIL_STATE xacc."
+)
 
 
 def mG_to_accel(value: int) -> float:
