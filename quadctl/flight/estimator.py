@@ -72,7 +72,7 @@ class StateEstimator:
         self.innovation = (dx, dy, dz)
         p = self._p = (px + k * (mx - px), py + k * (my - py), pz + k * (mz - pz))
         v = self._v = (vx + k * dx, vy + k * dy, vz + k * dz)
-        return measured._replace(position=p, velocity=v)
+        return VehicleState(measured.t, p, v, measured.attitude, measured.rates)
 
 
 #: An accelerometer reading exactly zero on this many states in a row while the thrust
