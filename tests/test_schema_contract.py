@@ -295,3 +295,10 @@ def test_the_schema_command_writes_and_prints_them(tmp_path):
     )
     run = subprocess.run([*cli, "setpoints"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2 and "no schema 'setpoints'; allowed: setpoint," in run.stderr
+    run = subprocess.run(
+        [*cli, "--live", "--flight-volume", "5,5,0.5,10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2 and "--live prints the controller's own" in run.stderr

@@ -278,6 +278,13 @@ def cmd_schema(args) -> int:
             f"quadctl schema: error: no schema {unknown[0]!r}; allowed: {allowed}", file=sys.stderr
         )
         return EXIT_NO_ANSWER
+    if args.live and args.flight_volume is not None:
+        print(
+            "quadctl schema: error: --live prints the controller's own flight volume; "
+            "--flight-volume is for the schemas of this quadctl",
+            file=sys.stderr,
+        )
+        return EXIT_NO_ANSWER
     if args.live:
         found = _ask_schemas(args)
         if found is None:
