@@ -37,6 +37,10 @@ class LinkError(Exception):
     """A link that cannot be opened; the message is one line naming the connection string."""
 
 
+_PORT_PROBES = 3  # a port found taken this many times in a row is in use
+_PORT_PROBE_GAP_S = 0.02
+
+
 def _check_port_free(url: str) -> None:
     """mavutil binds UDP servers with SO_REUSEADDR, which on Linux lets a second process bind
     the same port silently. Probe without it first, so "already in use" is an error."""
@@ -46,15 +50,19 @@ def _check_port_free(url: str) -> None:
         port_number = int(port)
     except ValueError:
         raise LinkError(f"{url}: expected {scheme}HOST:PORT") from None
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        probe.bind((host, port_number))
-    except OSError as exc:
-        if exc.errno == errno.EADDRINUSE:
-            raise LinkError(f"{url}: UDP port {port_number} is already in use") from None
-        raise LinkError(f"{url}: cannot listen: {exc.strerror or exc}") from None
-    finally:
-        probe.close()
+    for attempt in range(_PORT_PROBES):
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            probe.bind((host, port_number))
+            return
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE:
+                raise LinkError(f"{url}: cannot listen: {exc.strerror or exc}") from None
+        finally:
+            probe.close()
+        if attempt + 1 < _PORT_PROBES:  # maybe another's probe (`up` waiting for the bind)
+            time.sleep(_PORT_PROBE_GAP_S)
+    raise LinkError(f"{url}: UDP port {port_number} is already in use")
 
 
 class Link:
