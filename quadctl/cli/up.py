@@ -96,14 +96,15 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait()
 
 
-def _wait_bound(port: int, plant: subprocess.Popen) -> None:
+def _wait_plant(plant: subprocess.Popen, listening: threading.Event) -> None:
+    """Until the plant says it listens (its ports bound). Not by probing the port: a probe
+    is a bind, which the plant's own probe could meet."""
     deadline = time.monotonic() + START_TIMEOUT_S
-    while _port_free(port):
+    while not listening.wait(0.01):
         if plant.poll() is not None:
             raise UsageError(f"the plant exited with status {plant.returncode} before listening")
         if time.monotonic() > deadline:
-            raise UsageError(f"the plant did not bind udp port {port} in {START_TIMEOUT_S:g} s")
-        time.sleep(0.01)
+            raise UsageError(f"the plant did not start listening in {START_TIMEOUT_S:g} s")
 
 
 def _zenoh_options(args) -> list[str]:
@@ -327,14 +328,17 @@ def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -
         time.sleep(0.02)
 
 
-def _relay(stream, summary: list[str]) -> threading.Thread:
-    """Pass the plant's stderr through, keeping its summary line (in the background, until
-    the stream ends: join the thread returned)."""
+def _relay(stream, summary: list[str], listening: threading.Event) -> threading.Thread:
+    """Pass the plant's stderr through, setting `listening` at its "listening" line and
+    keeping its summary line (in the background, until the stream ends: join the thread
+    returned)."""
 
     def run() -> None:
         for line in stream:
             sys.stderr.write(line)
-            if line.startswith("plant: summary "):
+            if line.startswith("plant: listening "):
+                listening.set()
+            elif line.startswith("plant: summary "):
                 summary.append(line.strip())
 
     relay = threading.Thread(target=run, daemon=True)
@@ -419,15 +423,12 @@ def fly_up(args) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         plant = subprocess.Popen(
-            plant_cmd,
-            stdin=subprocess.DEVNULL,
-            stderr=subprocess.PIPE if fleet else None,
-            text=True,
+            plant_cmd, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
         )
         procs.append(plant)
-        if fleet:
-            relay = _relay(plant.stderr, plant_summary)
-        _wait_bound(port, plant)
+        listening = threading.Event()
+        relay = _relay(plant.stderr, plant_summary, listening)
+        _wait_plant(plant, listening)
         if args.secure:
             procs.append(_start_router(args.secure))
         elif fleet and args.zenoh_config is None and args.zenoh_connect is None:
