@@ -3,11 +3,12 @@
     python bench/profile_lockstep.py [--seconds 20] [--side controller|plant|both|warm]
 
 One side runs in this process with a timer around each piece of its step (the real daemon,
-its methods wrapped: perf_counter_ns before and after, ≈ 0.2 µs a wrap); the other side is
+its methods wrapped: perf_counter_ns before and after, ≈ 0.3 µs a wrap); the other side is
 an ordinary `quadctl` process. Scenario I helix at 500 Hz, GCS off, zenoh on (the
 controller's default). Prints µs per step for every piece (inclusive: a piece's time holds
-the pieces listed under it) and the mean step. The wraps cost a little: the mean step here
-is a few µs above bench_sitl.py's.
+the pieces listed under it) and the mean step, both over the flight only: from the side's
+first step to its last (the start-up and the end's waits left out). The wraps cost a little:
+the mean step here is above bench_sitl.py's.
 
 `--side warm` (also printed after `both`): the same pieces of work in one process, in a
 loop that does nothing else (a 10 s helix: plant, flight computer, codec), median µs a call:
@@ -27,14 +28,14 @@ import sys
 import time
 
 CLI = [sys.executable, "-m", "quadctl"]
-SPENT: collections.Counter[str] = collections.Counter()
-CALLS: collections.Counter[str] = collections.Counter()
+CALLS: collections.defaultdict[str, list[tuple[int, int]]] = collections.defaultdict(list)
 
 
 def timed(owner, name: str, label: str) -> None:
-    """Wrap owner.name so each call's wall time adds to SPENT[label]."""
+    """Wrap owner.name so each call's (start, end) in ns is kept under CALLS[label]."""
     inner = getattr(owner, name)
     clock = time.perf_counter_ns
+    calls = CALLS[label]
 
     @functools.wraps(inner)
     def wrapper(*args, **kwargs):
@@ -42,8 +43,7 @@ def timed(owner, name: str, label: str) -> None:
         try:
             return inner(*args, **kwargs)
         finally:
-            SPENT[label] += clock() - start
-            CALLS[label] += 1
+            calls.append((start, clock()))
 
     setattr(owner, name, wrapper)
 
@@ -103,17 +103,23 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def report(side: str, labels: list[str], steps: int, wall_s: float) -> None:
-    print(f"{side}: {steps} steps, mean step {wall_s / steps * 1e6:.1f} µs (wall time / steps)")
+def report(side: str, labels: list[str], step_label: str) -> None:
+    """µs a step of each piece, counting the calls that start within the flight: from the
+    first call of `step_label` (once a step) to the end of its last."""
+    steps = CALLS[step_label]
+    first, last = steps[0][0], steps[-1][1]
+    n = len(steps)
+    print(f"{side}: {n} steps, mean step {(last - first) / n / 1e3:.1f} µs (the flight / steps)")
     for label in labels:
-        per_step = SPENT[label] / steps / 1e3
-        print(f"   {label:<56} {per_step:7.2f} µs  ({CALLS[label] / steps:.2f} calls a step)")
+        inside = [end - start for start, end in CALLS[label] if first <= start <= last]
+        print(
+            f"   {label:<56} {sum(inside) / n / 1e3:7.2f} µs  ({len(inside) / n:.2f} calls a step)"
+        )
 
 
 def profile(side: str, seconds: float) -> None:
     from quadctl.cli.main import main as quadctl_main
 
-    SPENT.clear()
     CALLS.clear()
     port = free_port()
     duration = ["--duration", str(seconds)]
@@ -132,17 +138,13 @@ def profile(side: str, seconds: float) -> None:
             other = subprocess.Popen(
                 [*CLI, *controller_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
             )
-        start = time.perf_counter()
         quadctl_main(controller_args if side == "controller" else plant_args)
-        wall = time.perf_counter() - start
         other.wait(timeout=60)
     finally:
         if other.poll() is None:
             other.kill()
             other.wait()
-    steps = round(seconds * 500)
-    # the loop's own wall time from the first state to the last: the wait holds startup
-    report(side, labels, steps, wall)
+    report(side, labels, "handle the datagram" if side == "controller" else "step")
 
 
 def warm(seconds: float = 10.0) -> None:

@@ -301,7 +301,7 @@ class AckPayload(Struct, forbid_unknown_fields=True):
 
 
 class StatePayload(Struct):
-    """quadctl/<v>/state, at the controller's --state-rate: the vehicle as the controller
+    """quadctl/<v>/state, 50 times a wall-clock second: the vehicle as the controller
     sees it. Vectors keep 6 significant digits; keys not listed may be added (ignore them)."""
 
     t: Annotated[Number | None, Meta(description="plant time, s (µs resolution)")]
