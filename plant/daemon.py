@@ -38,6 +38,7 @@ within one receive timeout and print a final one-line summary on stderr.
 
 from __future__ import annotations
 
+import collections
 import math
 import select
 import signal
@@ -45,6 +46,8 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from bridge import mavlink as wire
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
@@ -63,7 +66,9 @@ RESEND_FLOOR_S = 0.0005  # lockstep: the shortest
 RESEND_INITIAL_S = 0.01  # lockstep: the wait until round trips have been measured
 RESEND_RTT_FACTOR = 4.0  # lockstep: wait this many p90 round trips
 _RTT_SAMPLES = 64  # lockstep: round trips the resend timeout looks at
-TRUTH_OPEN_ENDED_S = 600.0  # an open-ended run keeps the last 5 to 10 minutes of truth
+LATENCY_KEPT = 1 << 17  # lockstep latency percentiles are of the most recent 131,072 states
+JITTER_BIN_S = 1e-7  # the jitter's percentiles are counted in 0.1 µs bins,
+JITTER_BINS = 200_000  # up to 20 ms
 STALE_S = wire.COMMAND_TIMEOUT_S  # real time: an older command means motors off (sim. s)
 SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
 SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
@@ -90,7 +95,7 @@ class PlantSettings:
     home: Home = DEFAULT_HOME
     system: int = 1
     spin: float = SPIN_S  # real time: busy-wait before each deadline, s
-    out: str | None = None  # write the true state of every step here (plant.npz) on exit
+    out: str | None = None  # stream the true state of every step here (plant.npy)
     accelerometer: bool = True  # False: xacc/yacc/zacc stay 0, as from a plant without one
 
 
@@ -115,11 +120,35 @@ def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
     )
 
 
-def _percentile(values: list[float], q: float) -> float | None:
+def _percentile(values, q: float) -> float | None:
     if not values:
         return None
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+class Jitter:
+    """The tick-to-tick jitter |lateness(k+1) − lateness(k)| of a real-time run, counted
+    in `JITTER_BIN_S` bins (the last bin holds everything beyond): memory that does not grow
+    with the flight, percentiles to the bin."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(JITTER_BINS, np.int64)
+        self._last: float | None = None
+        self.ticks = 0
+
+    def add(self, late: float) -> None:
+        if self._last is not None:
+            self.counts[min(int(abs(late - self._last) / JITTER_BIN_S), JITTER_BINS - 1)] += 1
+            self.ticks += 1
+        self._last = late
+
+    def percentile(self, q: float) -> float | None:
+        """The jitter (s) with a share q of the ticks below it (nearest rank, to the bin)."""
+        if not self.ticks:
+            return None
+        rank = min(self.ticks - 1, int(q * self.ticks))
+        return int(np.searchsorted(np.cumsum(self.counts), rank, side="right")) * JITTER_BIN_S
 
 
 class SimulatedVehicle:
@@ -163,7 +192,8 @@ class SimulatedVehicle:
         self.timesyncs = 0
         self.motors_off = 0  # real time: steps run with motors off (no or stale command)
         self.ignored = 0  # valid messages the plant has no use for
-        self.latency: list[float] = []  # lockstep: state sent -> its command received, s
+        # lockstep: state sent -> its command received, s (the most recent LATENCY_KEPT)
+        self.latency: collections.deque[float] = collections.deque(maxlen=LATENCY_KEPT)
         self.peer_known = False
         self._omega = (0.0, 0.0, 0.0, 0.0)
         self.command_t = -math.inf  # simulated time the latest command arrived
@@ -179,11 +209,11 @@ class SimulatedVehicle:
         self._was_resent = False
         self._flag_warned = False
         self.truth: TruthRecorder | None = None
-        if settings.out is not None:
-            open_ended = settings.duration is None
-            self.truth = TruthRecorder(
-                round(TRUTH_OPEN_ENDED_S * settings.rate) if open_ended else None
-            )
+        if settings.out is not None:  # streamed as it flies (its own directory in a fleet)
+            self.truth = TruthRecorder()
+            where = Path(settings.out) / self.name if fleet else Path(settings.out)
+            self.truth.stream_to(where, scenario=settings.scenario, seed=settings.seed + index,
+                                 dt=dt, source="plant")  # fmt: skip
 
     def say(self, text: str) -> None:
         print(self.label + text, file=sys.stderr, flush=True)
@@ -322,10 +352,11 @@ class SimulatedVehicle:
             rtts.clear()
         return self._resend_after
 
-    def save_truth(self, out: str, fleet: bool) -> None:
-        if self.truth is not None and len(self.truth):
-            path = self.truth.save(Path(out) / self.name if fleet else out)
-            self.say(f"true states written to {path}")
+    def close_truth(self) -> None:
+        """The true states' file complete on disk."""
+        if self.truth is not None:
+            path = self.truth.close()
+            self.say(f"true states ({len(self.truth)} steps) written to {path}")
 
     def fields(self) -> dict:
         """This vehicle's summary fields."""
@@ -382,7 +413,7 @@ class PlantDaemon:
         self.dt = 1.0 / settings.rate
         self.stop_requested = False
         self.steps = 0
-        self.lateness: list[float] = []  # real time: tick start - deadline, s
+        self.jitter = Jitter()  # real time: of tick start - deadline
         self.missed = 0
         self.reanchored = 0
         self._next_heartbeat = 0.0
@@ -498,7 +529,7 @@ class PlantDaemon:
                 self.reanchored += 1
                 deadline = clock()
                 late = 0.0
-            self.lateness.append(late)
+            self.jitter.add(late)
             if late > half:
                 self.missed += 1
             # The clock starts with the controllers' first commands: until then the world
@@ -545,9 +576,8 @@ class PlantDaemon:
                     fields = " ".join(f"{k}={x}" for k, x in v.fields().items())
                     print(f"plant: {v.name} summary {fields}", file=sys.stderr, flush=True)
             print(self.summary(), file=sys.stderr, flush=True)
-            if cfg.out is not None:
-                for v in self.vehicles:
-                    v.save_truth(cfg.out, self.fleet)
+            for v in self.vehicles:
+                v.close_truth()
         return 0
 
     def _request_stop(self, signum, frame) -> None:
@@ -567,9 +597,8 @@ class PlantDaemon:
         if self.cfg.realtime:
             fields["missed"] = self.missed
             fields["reanchored"] = self.reanchored
-            jitter = [abs(b - a) for a, b in zip(self.lateness, self.lateness[1:], strict=False)]
             for q in (0.5, 0.99):
-                value = _percentile(jitter, q)
+                value = self.jitter.percentile(q)
                 if value is not None:
                     fields[f"jitter_p{round(q * 100)}_us"] = f"{value * 1e6:.1f}"
         return "plant: summary " + " ".join(f"{k}={v}" for k, v in fields.items())

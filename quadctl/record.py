@@ -1,12 +1,23 @@
 """The per-step flight record: what every run writes and what metrics and plots read.
 
-One row per control step, appended to a flat array of doubles (cheap on the hot path,
-8 bytes a value), turned into named numpy columns at the end and saved as `record.npz`.
-An open-ended flight keeps its most recent `max_rows` rows (at least half of them).
+One row per control step. A record is an `.npy` file of a structured array (a field per
+column, 3- and 4-wide columns as subarray fields, so `np.load(path)["position"]` is
+N × 3), with the run's settings in a JSON sidecar (`record.json`). A daemon's record is
+streamed: rows gather in a flat array of doubles (cheap on the hot path) and go to disk
+in blocks of `FLUSH_ROWS` rows or every `FLUSH_S` seconds, written by a thread; the file's
+header is rewritten after each block, so the file is readable, up to its last block,
+whenever it is read — during the flight, after a stop, after a SIGKILL. Memory stays flat
+however long the flight.
 """
 
 from __future__ import annotations
 
+import ast
+import json
+import queue
+import struct
+import threading
+import time
 from array import array
 from pathlib import Path
 
@@ -15,7 +26,13 @@ import numpy as np
 from quadctl.control import ControlOutput
 from quadctl.state import Reference, VehicleState
 
-RECORD_FILE = "record.npz"
+RECORD_FILE = "record.npy"
+TRUTH_FILE = "plant.npy"
+META_SUFFIX = ".json"  # record.npy's settings: record.json
+FLUSH_ROWS = 256  # a streamed record goes to disk in blocks of this many rows,
+FLUSH_S = 0.5  # or at least this often (wall clock)
+HEADER_BYTES = 4096  # the .npy header, padded to this size so it can be rewritten in place
+_MAGIC = b"\x93NUMPY\x01\x00"
 
 # column name → width
 COLUMNS = {
@@ -30,50 +47,142 @@ COLUMNS = {
     "thrust": 1,
     "torque": 3,
     "omega": 4,
-    "saturated": 1,
+    "saturated": 1,  # 0.0 or 1.0 in the file, bool once loaded
     "surface": 3,  # s_o (29)
     "rate_error": 3,  # ξ^e (6)
     "disturbance_outer": 3,  # Δf̂_o
     "disturbance_inner": 3,  # Δf̂_I
 }
+TRUTH_COLUMNS = {"t": 1, "position": 3, "velocity": 3, "attitude": 3, "rates": 3}
+
+
+def row_dtype(columns: dict[str, int]) -> np.dtype:
+    """The structured dtype of a row of `columns`: doubles, packed, in column order."""
+    return np.dtype([(k, "<f8") if n == 1 else (k, "<f8", (n,)) for k, n in columns.items()])
+
+
+def npy_header(dtype: np.dtype, rows: int) -> bytes:
+    """The .npy (format 1.0) header of `rows` rows of `dtype`, padded to HEADER_BYTES."""
+    fields = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
+              "shape": (rows,)}  # fmt: skip
+    text = repr(fields).encode("latin1")
+    size = HEADER_BYTES - len(_MAGIC) - 2
+    return _MAGIC + struct.pack("<H", size) + text.ljust(size - 1) + b"\n"
+
+
+class ColumnFile:
+    """An .npy file of rows written as they come, by a thread: `write(block)` queues the
+    bytes of whole rows, the thread appends them and then rewrites the header's row count
+    (so a reader never sees a row that is not all there); `close()` waits for the queue."""
+
+    def __init__(self, path: Path, dtype: np.dtype) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path, self.dtype, self.rows = path, dtype, 0
+        self._file = open(path, "wb")  # noqa: SIM115 — the thread owns it until close()
+        self._file.write(npy_header(dtype, 0))
+        self._file.flush()
+        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=f"record {path.name}",
+                                        daemon=True)  # fmt: skip
+        self._thread.start()
+
+    def write(self, block: bytes) -> None:
+        self._queue.put(block)
+
+    def _run(self) -> None:
+        f = self._file
+        while (block := self._queue.get()) is not None:
+            f.write(block)
+            f.flush()
+            self.rows += len(block) // self.dtype.itemsize
+            f.seek(0)
+            f.write(npy_header(self.dtype, self.rows))
+            f.flush()
+            f.seek(0, 2)
+        f.close()
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
 
 
 class _Table:
-    """Rows of named columns in one flat array of doubles, keeping the most recent
-    `max_rows` (at least half of them) when capped."""
+    """Rows of named columns: in memory (offline runs, saved at the end with `save`), or
+    streamed to a file (`stream_to`, the daemons), keeping only the block not yet written."""
 
     columns: dict[str, int]
+    file_name: str
 
-    def __init__(self, max_rows: int | None = None) -> None:
+    def __init__(self) -> None:
         self._width = sum(self.columns.values())
+        self.dtype = row_dtype(self.columns)
         self._data = array("d")
-        self._cap = None if max_rows is None else max_rows * self._width
-        self.dropped = 0  # rows let go by the cap
+        self._file: ColumnFile | None = None
+        self._written = 0  # rows handed to the file
+        self._closed = False
+        self._flush_at = 0.0
 
     def __len__(self) -> int:
-        return len(self._data) // self._width
+        return self._written + len(self._data) // self._width
+
+    def stream_to(self, directory: Path | str, name: str | None = None, **meta) -> Path:
+        """Write the rows to DIRECTORY/NAME (default `file_name`) as they come, the
+        settings `meta` to its JSON sidecar."""
+        path = Path(directory) / (name or self.file_name)
+        self._file = ColumnFile(path, self.dtype)
+        write_meta(path, meta)
+        self._flush_at = time.monotonic() + FLUSH_S
+        return path
 
     def _add(self, row: tuple) -> None:
         data = self._data
         data.extend(row)
-        if self._cap is not None and len(data) > self._cap:
-            keep = (self._cap // self._width // 2) * self._width
-            self.dropped += (len(data) - keep) // self._width
-            del data[: len(data) - keep]
+        if self._file is not None and (
+            len(data) >= FLUSH_ROWS * self._width or time.monotonic() >= self._flush_at
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the rows gathered so far to the writer thread."""
+        if self._file is None or self._closed:
+            return
+        self._flush_at = time.monotonic() + FLUSH_S
+        if self._data:
+            self._written += len(self._data) // self._width
+            self._file.write(self._data.tobytes())
+            self._data = array("d")
+
+    def close(self) -> Path | None:
+        """The streamed file complete on disk (its path), or None if not streamed."""
+        if self._file is None:
+            return None
+        if not self._closed:
+            self.flush()
+            self._file.close()
+            self._closed = True
+        return self._file.path
 
     def arrays(self) -> dict[str, np.ndarray]:
-        table = np.frombuffer(self._data, dtype=float).reshape(-1, self._width).copy()
-        out, i = {}, 0
-        for name, n in self.columns.items():
-            out[name] = table[:, i] if n == 1 else table[:, i : i + n]
-            i += n
-        return out
+        """The columns: a streamed record's read back from its file (close it first)."""
+        if self._file is not None:
+            return load(self._file.path)
+        table = np.frombuffer(self._data, dtype=self.dtype)
+        return columns_of(table)
+
+    def save(self, directory: Path | str, **meta) -> Path:
+        """DIRECTORY/`file_name` of the rows in memory, with the settings `meta`."""
+        path = Path(directory) / self.file_name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        table = np.frombuffer(self._data, dtype=self.dtype)
+        save_rows(path, table, meta)
+        return path
 
 
 class Recorder(_Table):
     """The controller's side: what it saw, the reference and what it commanded."""
 
     columns = COLUMNS
+    file_name = RECORD_FILE
 
     def append(self, state: VehicleState, ref: Reference, out: ControlOutput) -> None:
         self._add(
@@ -97,30 +206,15 @@ class Recorder(_Table):
             )
         )
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        out = super().arrays()
-        out["saturated"] = out["saturated"].astype(bool)
-        return out
-
-    def save(self, directory: Path | str, **meta) -> Path:
-        path = Path(directory)
-        path.mkdir(parents=True, exist_ok=True)
-        target = path / RECORD_FILE
-        np.savez_compressed(target, **self.arrays(), **{f"meta_{k}": v for k, v in meta.items()})
-        return target
-
-
-TRUTH_FILE = "plant.npz"
-TRUTH_COLUMNS = {"t": 1, "position": 3, "velocity": 3, "attitude": 3, "rates": 3}
-
 
 class TruthRecorder(_Table):
     """The plant's side: its true state at every state it sends (one row per step)."""
 
     columns = TRUTH_COLUMNS
+    file_name = TRUTH_FILE
 
-    def __init__(self, max_rows: int | None = None) -> None:
-        super().__init__(max_rows)
+    def __init__(self) -> None:
+        super().__init__()
         self._last_t: float | None = None
 
     def append(self, state: VehicleState) -> None:
@@ -129,12 +223,48 @@ class TruthRecorder(_Table):
         self._last_t = state.t
         self._add((state.t, *state.position, *state.velocity, *state.attitude, *state.rates))
 
-    def save(self, directory: Path | str) -> Path:
-        path = Path(directory)
-        path.mkdir(parents=True, exist_ok=True)
-        target = path / TRUTH_FILE
-        np.savez_compressed(target, **self.arrays())
-        return target
+
+def write_meta(path: Path, meta: dict) -> None:
+    """The JSON sidecar of the record at `path`: the run's settings."""
+    values = {k: v.item() if isinstance(v, np.generic) else v for k, v in meta.items()}
+    path.with_suffix(META_SUFFIX).write_text(json.dumps(values, indent=1) + "\n")
+
+
+def save_rows(path: Path, table: np.ndarray, meta: dict | None = None) -> None:
+    """A whole record at once: `table` (a structured array) with its sidecar."""
+    with open(path, "wb") as f:
+        f.write(npy_header(table.dtype, len(table)))
+        f.write(np.ascontiguousarray(table).tobytes())
+    if meta is not None:
+        write_meta(path, meta)
+
+
+def columns_of(table: np.ndarray) -> dict[str, np.ndarray]:
+    """A structured array as named, contiguous columns (`saturated` as bool)."""
+    out = {name: np.ascontiguousarray(table[name]) for name in table.dtype.names}
+    if "saturated" in out:
+        out["saturated"] = out["saturated"].astype(bool)
+    return out
+
+
+def read_rows(path: Path, start: int = 0) -> np.ndarray:
+    """The rows of a record file from row `start` up to its header's count (a streamed
+    file's blocks written so far); empty if the file is not there yet."""
+    try:
+        f = open(path, "rb")  # noqa: SIM115
+    except FileNotFoundError:
+        return np.zeros(0)
+    with f:
+        head = f.read(HEADER_BYTES)
+        if len(head) < HEADER_BYTES or not head.startswith(_MAGIC):
+            return np.zeros(0)
+        fields = ast.literal_eval(head[10:].decode("latin1"))
+        dtype = np.dtype(np.lib.format.descr_to_dtype(fields["descr"]))
+        rows = fields["shape"][0] - start
+        if rows <= 0:
+            return np.zeros(0, dtype)
+        f.seek(HEADER_BYTES + start * dtype.itemsize)
+        return np.frombuffer(f.read(rows * dtype.itemsize), dtype=dtype)
 
 
 def with_truth(rec: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict:
@@ -152,10 +282,67 @@ def with_truth(rec: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict
     return merged
 
 
-def load(directory: Path | str) -> dict[str, np.ndarray]:
-    """Columns of a saved record; `meta_*` entries hold the run's settings."""
-    path = Path(directory)
+def load(path: Path | str) -> dict:
+    """Columns of a record (a directory's record.npy, or the file named); `meta_*`
+    entries hold the run's settings (from its sidecar)."""
+    path = Path(path)
     if path.is_dir():
         path = path / RECORD_FILE
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
+    if not path.is_file():
+        raise FileNotFoundError(f"no record at {path}")
+    out: dict = columns_of(read_rows(path))
+    sidecar = path.with_suffix(META_SUFFIX)
+    if sidecar.is_file():
+        out.update({f"meta_{k}": v for k, v in json.loads(sidecar.read_text()).items()})
+    return out
+
+
+class Tail:
+    """The rows a streamed record file gains, block by block: `read()` returns those
+    written since the last read (None if none)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.rows = path, 0
+
+    def read(self) -> np.ndarray | None:
+        rows = read_rows(self.path, self.rows)
+        if not len(rows):
+            return None
+        self.rows += len(rows)
+        return rows
+
+
+class TruthMerge:
+    """`with_truth` as both records stream in: `add` the controller's and the plant's new
+    rows, get the steps now matched on both sides; rows that may yet meet their match (newer
+    than the other side's newest) wait for the next call."""
+
+    def __init__(self) -> None:
+        self._rec: np.ndarray | None = None
+        self._truth: np.ndarray | None = None
+
+    def add(self, rec: np.ndarray | None, truth: np.ndarray | None):
+        """(merged rows: the controller's with the plant's true state in place, the
+        controller's own rows of the same steps), or None if no new step matched."""
+        rec, truth = _joined(self._rec, rec), _joined(self._truth, truth)
+        self._rec, self._truth = rec, truth
+        if rec is None or truth is None:
+            return None
+        rec_us = np.round(rec["t"] * 1e6).astype(np.int64)
+        truth_us = np.round(truth["t"] * 1e6).astype(np.int64)
+        _, i_rec, i_truth = np.intersect1d(rec_us, truth_us, return_indices=True)
+        self._rec = rec[rec_us > truth_us.max()]
+        self._truth = truth[truth_us > rec_us.max()]
+        if not len(i_rec):
+            return None
+        seen = rec[i_rec]
+        merged = seen.copy()
+        for name in TRUTH_COLUMNS:
+            merged[name] = truth[name][i_truth]
+        return merged, seen
+
+
+def _joined(old: np.ndarray | None, new: np.ndarray | None) -> np.ndarray | None:
+    if old is None or not len(old):
+        return new
+    return old if new is None else np.concatenate([old, new])

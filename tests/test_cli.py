@@ -28,7 +28,7 @@ def test_simulate_json_and_report(tmp_path):
     assert set(METRIC_KEYS) | {"wall_time_s", "realtime_factor"} <= set(m)
     assert m["settle_time_s"] < 1.0 and len(m["peak_error_m"]) == 3
     assert "simulate: t =" in r.stderr  # progress
-    assert (out / "record.npz").is_file()
+    assert (out / "record.npy").is_file()
     r = quadctl("report", str(out))
     assert r.returncode == 0, r.stderr
     for name in ("path3d.png", "position.png", "attitude.png", "inputs.png"):
@@ -57,7 +57,7 @@ def _one_clear_line(r):
         (("simulate", "--duration", "-1"), "--duration"),
         (("simulate", "--duration", "nan"), "--duration"),
         (("simulate", "--gains", "/no/such/file.toml"), "--gains"),
-        (("report", "/no/such/dir"), "record.npz"),
+        (("report", "/no/such/dir"), "record.npy"),
         (("fly",), "invalid choice"),
         (("send", "setpoint", "0", "0", "1", "--zenoh-endpoint", "garbage"), "--zenoh-endpoint"),
         (("send", "setpoint", "0", "0", "1", "--timeout", "nan"), "--timeout"),

@@ -96,9 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "report",
         help="draw the plots of a recorded run",
-        description="Draw PNG plots like the paper's figures 3-5 from DIR/record.npz.",
+        description="Draw PNG plots like the paper's figures 3-5 from DIR/record.npy.",
     )
-    p.add_argument("dir", metavar="DIR", help="directory holding record.npz")
+    p.add_argument("dir", metavar="DIR", help="directory holding record.npy")
     p.set_defaults(func=cmd_report)
 
     add_sitl_commands(sub)
@@ -109,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from bridge.zenoh_link import ZenohConfigError
+    from quadctl.processes import die_with_parent
+
+    die_with_parent()
 
     parser = build_parser()
     args = parser.parse_args(argv)

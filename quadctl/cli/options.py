@@ -122,7 +122,7 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
     add_gains(p)
     add_controller(p)
     add_substeps(p)
-    p.add_argument("--out", metavar="DIR", help="write record.npz and plots here")
+    p.add_argument("--out", metavar="DIR", help="write record.npy, flight.mcap and plots here")
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
     )

@@ -12,6 +12,7 @@ import json
 import math
 import os
 import signal
+import subprocess
 import sys
 import time
 import tomllib
@@ -35,12 +36,14 @@ from quadctl.cli.options import (
     progress_printer,
 )
 from quadctl.flight.estimator import ESTIMATOR_SOURCES
+from quadctl.record import RECORD_FILE
 
 PLANT_PORT = 4560
 GCS_URL = "udpout:127.0.0.1:14550"
 FOXGLOVE_PORT = 8765  # the Foxglove app's default for a WebSocket connection
 STATE_MESSAGE_CHOICES = ("euler", "quaternion")
 TRAJECTORY_CHOICES = ("hover", "helix")
+MCAP_CLOSE_S = 2.0  # a controller waits this long for its MCAP follower to end the file
 
 
 def home_point(text: str):
@@ -407,7 +410,7 @@ def _add_plant(sub) -> None:
     add_substeps(p)
     _add_home(p)
     p.add_argument(
-        "--out", metavar="DIR", help="write the true state of every step here (plant.npz) on exit"
+        "--out", metavar="DIR", help="stream the true state of every step here (plant.npy)"
     )
     p.add_argument(
         "--no-accelerometer",
@@ -465,14 +468,17 @@ def cmd_controller(args) -> int:
                     session,
                     params,
                     tag=f"controller {name}" if fleet else "controller",
+                    record_to=_record_path(args, name, fleet),
+                    record_meta=_record_meta(args),
                 )
             )
             if view is not None:
                 daemons[-1].live = view.vehicle(f"/{name}" if fleet else "")
+        followers = _mcap_followers(args, names, fleet)
         try:
             status = run_fleet(daemons, session) if fleet else daemons[0].run()
         finally:
-            _finish_controllers(daemons, names, args, gains)
+            _finish_controllers(daemons, names, args, gains, followers)
     finally:
         if view is not None:
             view.close()
@@ -623,28 +629,68 @@ def _add_ground_station(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _finish_controllers(daemons, names: list[str], args, gains) -> None:
-    """Each vehicle's summary on stderr and record (--out DIR, or DIR/<vehicle>/ for
-    several); the metrics on stdout: one vehicle's as today, several as {"vehicles":
-    [{"name", ...}]} (--json) or a block per vehicle."""
-    from quadctl.flight_log import MCAP_FILE, write_mcap
-    from quadctl.record import load
+def _record_path(args, name: str, fleet: bool) -> Path | None:
+    """Where a vehicle's record streams (--out DIR, or DIR/<vehicle>/ for several)."""
+    if not args.out:
+        return None
+    return (Path(args.out) / name if fleet else Path(args.out)) / args.record_file
+
+
+def _record_meta(args) -> dict:
+    """The run's settings in the record's sidecar."""
+    return {"scenario": args.scenario, "gains": args.gains or "shipped",
+            "controller": args.controller, "source": "controller"}  # fmt: skip
+
+
+def _mcap_followers(args, names: list[str], fleet: bool) -> list:
+    """With --out (and not --no-mcap): a `python -m quadctl.flight_log` process per vehicle
+    writing its flight.mcap from its record as it streams, off the control loop."""
+    from quadctl.processes import spawn
+
+    if not args.out or not args.mcap:
+        return [None] * len(names)
+    return [
+        spawn(
+            [sys.executable, "-m", "quadctl.flight_log", str(path.parent), path.name],
+            stdin=subprocess.PIPE,
+            text=True,
+        )
+        for path in (_record_path(args, name, fleet) for name in names)
+    ]
+
+
+def _close_follower(follower, metrics: dict | None, tag: str) -> None:
+    """Hand a vehicle's MCAP follower the metrics and let it write the file's end (at most
+    MCAP_CLOSE_S; a follower still writing then is stopped, the file readable to its last
+    chunk)."""
+    try:
+        follower.stdin.write(json.dumps(metrics or {}) + "\n")
+        follower.stdin.close()
+        follower.wait(MCAP_CLOSE_S)
+    except (OSError, subprocess.TimeoutExpired):
+        follower.kill()
+        print(f"{tag}: flight.mcap not finished in {MCAP_CLOSE_S:g} s: its summary is "
+              "missing", file=sys.stderr, flush=True)  # fmt: skip
+
+
+def _finish_controllers(daemons, names: list[str], args, gains, followers: list) -> None:
+    """Each vehicle's summary on stderr, its record (streamed) and flight.mcap finished;
+    the metrics on stdout: one vehicle's as today, several as {"vehicles": [{"name",
+    ...}]} (--json) or a block per vehicle."""
+    from quadctl.flight_log import MCAP_FILE
 
     fleet = len(daemons) > 1
     report = []
-    for daemon, name in zip(daemons, names, strict=True):
+    for daemon, name, follower in zip(daemons, names, followers, strict=True):
         print(daemon.summary(), file=sys.stderr, flush=True)
-        if args.out and len(daemon.recorder):
-            out = Path(args.out) / name if fleet else Path(args.out)
-            daemon.recorder.save(
-                str(out), scenario=args.scenario, gains=args.gains or "shipped",
-                controller=args.controller, dt=daemon.dt, source="controller",
-            )  # fmt: skip
+        daemon.recorder.close()
         metrics = daemon.metrics()
+        if follower is not None:
+            _close_follower(follower, metrics, daemon.tag)
         if args.out and len(daemon.recorder):
-            write_mcap(out, load(out), metrics)
-            print(f"{daemon.tag}: record and {MCAP_FILE} written to {out}", file=sys.stderr,
-                  flush=True)  # fmt: skip
+            written = f"record and {MCAP_FILE}" if follower is not None else "record"
+            where = _record_path(args, name, fleet).parent
+            print(f"{daemon.tag}: {written} written to {where}", file=sys.stderr, flush=True)
         if metrics is None:
             print(f"{daemon.tag}: fewer than two steps flown: no metrics", file=sys.stderr)
         report.append((name, daemon, metrics))
@@ -748,7 +794,16 @@ def _add_controller(sub) -> None:
         help="with --realtime: the plant's simulated seconds per wall-clock second (default 1)",
     )
     p.add_argument("--tlog", metavar="FILE", help="write the MAVLink traffic as a .tlog")
-    p.add_argument("--out", metavar="DIR", help="write record.npz and flight.mcap here on exit")
+    p.add_argument("--out", metavar="DIR", help="stream record.npy and flight.mcap here")
+    p.add_argument(
+        "--record-file",
+        default=RECORD_FILE,
+        metavar="NAME",
+        help=f"the record's file name under --out (default {RECORD_FILE})",
+    )
+    p.add_argument("--mcap", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --out, write flight.mcap too (default: yes; `up` writes its own "
+                   "from the truth and passes --no-mcap)")  # fmt: skip
     _add_foxglove(p)
     p.add_argument(
         "--json", action="store_true", help="print the metrics as one JSON object on stdout"
@@ -887,7 +942,8 @@ def _add_up(sub) -> None:
     p.add_argument(
         "--out",
         metavar="DIR",
-        help="write record.npz, flight.tlog, flight.mcap and plots here (default runs/<date-time>)",
+        help="write record.npy, flight.tlog, flight.mcap (as it flies) and plots here "
+        "(default runs/<date-time>)",
     )
     _add_foxglove(p)
     p.add_argument(

@@ -42,6 +42,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -79,7 +80,6 @@ WAITING_NOTICE_S = 2.0  # no state at all this long after the start: say so, onc
 LINGER_S = 0.1  # lockstep: after the last step, until the plant is this long quiet
 LINGER_MAX_S = 2.0  # and no longer
 MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
-OPEN_ENDED_RECORD_S = 600.0  # an open-ended flight records its last 5 to 10 minutes
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
 GCS_PORT = 14550
 _OUTSTANDING_SYNCS = 64  # TIMESYNC requests whose answers are still taken
@@ -117,8 +117,11 @@ class ControllerDaemon:
         zenoh_session=None,
         params: ParameterStore | None = None,
         tag: str = "controller",
+        record_to: Path | None = None,
+        record_meta: dict | None = None,
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
+        self._record_to, self._record_meta = record_to, record_meta or {}
         self.tag = tag  # what its lines on stderr begin with
         self.realtime = not settings.lockstep
         self.params = params or ParameterStore()
@@ -189,9 +192,12 @@ class ControllerDaemon:
         }
 
     def _new_recorder(self) -> Recorder:
-        if self.cfg.duration is not None:
-            return Recorder()
-        return Recorder(max_rows=round(OPEN_ENDED_RECORD_S / self.dt))
+        """The flight's record, streamed to `record_to` (if given) as it flies."""
+        recorder = Recorder()
+        if self._record_to is not None:
+            target = self._record_to
+            recorder.stream_to(target.parent, target.name, **self._record_meta, dt=self.dt)
+        return recorder
 
     def _new_flight(self, vehicle: VehicleParams, gains: Gains) -> FlightComputer:
         cfg = self.cfg
@@ -512,6 +518,7 @@ class ControllerDaemon:
         old, self.fc = self.fc, self._new_flight(self.fc.vehicle, self.fc.gains)
         old.close()
         self.failsafe = False  # the new flight starts with this state
+        self.recorder.close()
         self.recorder = self._new_recorder()
         self.steps = 0
         self.clock.reset()
@@ -716,8 +723,9 @@ class ControllerDaemon:
 
     def close(self) -> None:
         """Answer the commands not taken (while zenoh can still carry them), undeclare the
-        vehicle's keys, close its links and tlog."""
+        vehicle's keys, close its links, tlog and record."""
         self.fc.close()
+        self.recorder.close()
         if self.zenoh is not None:
             self.zenoh.close()
         for link in (self.plant, self.gcs):
