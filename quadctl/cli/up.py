@@ -20,9 +20,9 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
-
 from quadctl.cli.options import UsageError, emit_metrics
+from quadctl.flight_log import FlightFollower
+from quadctl.processes import spawn
 
 PLANT_PORT = 4560
 START_TIMEOUT_S = 10.0
@@ -30,7 +30,7 @@ STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
 AFTER_PLANT_S = 5.0  # controllers still running this long after the plant ended are stopped
 TLOG_FILE = "flight.tlog"
-CONTROLLER_RECORD_FILE = "controller_record.npz"
+CONTROLLER_RECORD_FILE = "controller_record.npy"
 FLEET_RT_PRIORITY = 10  # and runs under SCHED_FIFO (where it may): nothing delays its ticks
 FLEET_SPIN_MS = 0.3  # a real-time fleet's plant busy-waits this little: the controllers need cores
 
@@ -204,6 +204,9 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
     controller = [
         *base,
         "controller",
+        "--record-file",
+        CONTROLLER_RECORD_FILE,
+        "--no-mcap",  # up writes flight.mcap from the truth
         "--plant",
         f"udpout:127.0.0.1:{port}",
         "--gcs",
@@ -239,27 +242,23 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
     return plant, controller
 
 
-def _truth_metrics(out: Path, controller_metrics: dict) -> dict:
-    """Metrics of what the vehicle did: the controller's record (reference, commands) with
-    the plant's true states, saved as the run's record.npz; the controller's own record
-    (its estimate of the state) is kept as controller_record.npz, and flight.mcap is
-    written again with both. Falls back to the controller's metrics when the plant wrote
-    no truth."""
-    from quadctl.flight_log import write_mcap
+def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None) -> dict | None:
+    """Metrics of what the vehicle did, once its daemons have stopped: the follower's last
+    blocks (the controller's record with the plant's true states, as the run's record.npy;
+    the controller's own stays controller_record.npy), the metrics of that record, then
+    flight.mcap closed with them. The controller's metrics when the plant wrote no truth."""
     from quadctl.offline.metrics import flight_metrics
-    from quadctl.record import RECORD_FILE, TRUTH_FILE, load, with_truth
+    from quadctl.record import load
 
-    if not (out / TRUTH_FILE).is_file() or not (out / RECORD_FILE).is_file():
+    record = follower.finish()
+    merged = load(record) if record is not None else None
+    if merged is None or len(merged["t"]) < 2 or controller_metrics is None:
+        follower.close(controller_metrics)
         return controller_metrics
-    seen = (out / RECORD_FILE).rename(out / CONTROLLER_RECORD_FILE)
-    merged = with_truth(load(seen), load(out / TRUTH_FILE))
-    if len(merged["t"]) < 2:
-        return controller_metrics
-    np.savez_compressed(out / RECORD_FILE, **merged)
     metrics = flight_metrics(merged, float(merged["meta_dt"]))
     for key in ("wall_time_s", "realtime_factor"):
         metrics[key] = controller_metrics.get(key)
-    write_mcap(out, merged, metrics, estimate=load(seen))  # the truth beside the estimate
+    follower.close(metrics)
     return metrics
 
 
@@ -292,7 +291,7 @@ def _start_router(secure: str) -> subprocess.Popen:
     host, port = _router_endpoint(config)
     if not _port_free(port, host, socket.SOCK_STREAM):
         raise UsageError(f"the router's port {host}:{port} ({config}) is already in use")
-    router = subprocess.Popen(
+    router = spawn(
         [sys.executable, "-m", "quadctl", "router", "--zenoh-config", str(config)],
         stdin=subprocess.DEVNULL,
     )
@@ -308,7 +307,7 @@ def _start_router(secure: str) -> subprocess.Popen:
 def _start_plain_router(endpoint: str) -> subprocess.Popen:
     """A fleet's meeting point: `quadctl router` on `endpoint`, once it accepts connections."""
     host, port = _host_port(endpoint)
-    router = subprocess.Popen(
+    router = spawn(
         [sys.executable, "-m", "quadctl", "router", "--listen", endpoint],
         stdin=subprocess.DEVNULL,
     )
@@ -346,7 +345,8 @@ def _relay(stream, summary: list[str], listening: threading.Event) -> threading.
     return relay
 
 
-def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted) -> int:
+def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted,
+                  followers: list[FlightFollower]) -> int:  # fmt: skip
     """Each vehicle's metrics from its truth, its plots, one plot of the fleet; one JSON
     object (`--json`) or a table with a row per vehicle."""
     from quadctl.offline.metrics import format_fleet
@@ -360,9 +360,9 @@ def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted
         for v in flown:
             k = int(v["name"][3:]) - 1
             seen_by_vehicle[k] = None if "error" in v else v
-    for i, seen in enumerate(seen_by_vehicle):
+    for i, (seen, follower) in enumerate(zip(seen_by_vehicle, followers, strict=True)):
         name = f"uav{i + 1}"
-        metrics = _truth_metrics(out / name, seen) if seen is not None else None
+        metrics = _truth_metrics(follower, seen)
         if metrics is not None:
             draw_report(out / name)
         vehicles.append({"name": name, **(metrics or {"error": "no metrics"})})
@@ -396,95 +396,156 @@ def realtime(args) -> bool:
     return args.realtime or (args.duration is None and not args.lockstep)
 
 
+class _Flight:
+    """The processes of one `up` and the followers writing its logs as it flies."""
+
+    def __init__(self, out: Path, vehicles: int) -> None:
+        self.procs: list[subprocess.Popen] = []  # stopped in this order
+        self.plant: subprocess.Popen | None = None
+        self.controllers: list[subprocess.Popen] = []
+        self.plant_summary: list[str] = []
+        self.relay: threading.Thread | None = None
+        dirs = [out] if vehicles == 1 else [out / f"uav{i + 1}" for i in range(vehicles)]
+        self.followers = [FlightFollower(d, CONTROLLER_RECORD_FILE, truth=True) for d in dirs]
+        self.stop_following = threading.Event()
+        self.following: list[threading.Thread] = []
+
+
+def _build(args, out: Path) -> tuple[list[str], list[list[str]], str | None]:
+    """The plant's and the controllers' command lines; a fleet's router endpoint."""
+    if args.vehicles == 1:
+        plant_cmd, controller_cmd = _commands(args, free_port(PLANT_PORT), out)
+        return plant_cmd, [controller_cmd], None
+    from bridge.zenoh_link import DEFAULT_PORT
+
+    port = free_ports(PLANT_PORT, args.vehicles)
+    router = (
+        args.zenoh_connect
+        or args.zenoh_endpoint
+        or f"tcp/127.0.0.1:{free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)}"
+    )
+    plant_cmd, controller_cmds = _fleet_commands(args, port, out, router)
+    return plant_cmd, controller_cmds, router
+
+
+def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None) -> None:
+    """The plant (once it listens), the router if one is needed, the controllers, and the
+    followers writing the logs while they fly."""
+    plant = spawn(plant_cmd, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    flight.plant = plant
+    flight.procs.append(plant)
+    listening = threading.Event()
+    flight.relay = _relay(plant.stderr, flight.plant_summary, listening)
+    _wait_plant(plant, listening)
+    if args.secure:
+        flight.procs.append(_start_router(args.secure))
+    elif router is not None and args.zenoh_config is None and args.zenoh_connect is None:
+        flight.procs.append(_start_plain_router(router))
+        print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
+              f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip
+    for cmd in controller_cmds:
+        controller = spawn(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+        flight.controllers.append(controller)
+    flight.procs[1:1] = flight.controllers  # stopped before the router: it carries their last words
+    flight.following = [f.follow(flight.stop_following) for f in flight.followers]
+
+
+def _watch(flight: _Flight) -> None:
+    """Until every controller has ended (or the plant has, and the controllers still
+    waiting for states are given up on)."""
+    plant, plant_done = flight.plant, None
+    while any(c.poll() is None for c in flight.controllers):
+        if plant.poll() is not None:
+            if plant.returncode != 0:
+                raise UsageError(f"the plant failed with status {plant.returncode}")
+            plant_done = plant_done or time.monotonic()
+            if time.monotonic() - plant_done > AFTER_PLANT_S:
+                print(  # a controller that lost its vehicle waits for states for ever
+                    f"up: the plant finished {AFTER_PLANT_S:g} s ago; stopping the "
+                    "controllers still waiting for states",
+                    file=sys.stderr,
+                )
+                return
+        time.sleep(POLL_S)
+
+
+NOT_WRITTEN = (
+    "the merged record's last blocks, flight.mcap's summary, the metrics and the plots "
+    "(controller_record.npy, plant.npy and flight.tlog are readable to their last block)"
+)
+
+
+def _stop_all(flight: _Flight) -> bool:
+    """Every process stopped (SIGINT, SIGKILL after STOP_TIMEOUT_S) and the followers'
+    threads ended; a second Ctrl-C meanwhile kills them all at once (False). SIGTERM is
+    ignored while stopping: `timeout` sends one to `up` and one to its process group."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _stop(flight.procs)
+        flight.stop_following.set()
+        for thread in flight.following:
+            thread.join()
+        return True
+    except KeyboardInterrupt:
+        for p in flight.procs:
+            p.kill()
+            p.wait()
+        print(f"up: stopped at once; not written: {NOT_WRITTEN}", file=sys.stderr)
+        return False
+
+
 def fly_up(args) -> int:
-    """Run the flight of `args` (see `quadctl up --help`); the exit status."""
+    """Run the flight of `args` (see `quadctl up --help`); the exit status. Phases: build
+    the commands, start and watch, stop, report."""
     out = Path(args.out) if args.out else default_run_dir()
     out.mkdir(parents=True, exist_ok=True)
-    fleet = args.vehicles > 1
-    port = free_ports(PLANT_PORT, args.vehicles) if fleet else free_port(PLANT_PORT)
-    router = None
-    relay = None
-    if fleet:
-        from bridge.zenoh_link import DEFAULT_PORT
-
-        router = (
-            args.zenoh_connect
-            or args.zenoh_endpoint
-            or f"tcp/127.0.0.1:{free_port(DEFAULT_PORT, kind=socket.SOCK_STREAM)}"
-        )
-        plant_cmd, controller_cmds = _fleet_commands(args, port, out, router)
-    else:
-        plant_cmd, controller_cmd = _commands(args, port, out)
-        controller_cmds = [controller_cmd]
-    procs: list[subprocess.Popen] = []
+    plant_cmd, controller_cmds, router = _build(args, out)
+    flight = _Flight(out, args.vehicles)
     interrupted = False
-    controllers: list[subprocess.Popen] = []
-    plant_summary: list[str] = []
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        plant = subprocess.Popen(
-            plant_cmd, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-        )
-        procs.append(plant)
-        listening = threading.Event()
-        relay = _relay(plant.stderr, plant_summary, listening)
-        _wait_plant(plant, listening)
-        if args.secure:
-            procs.append(_start_router(args.secure))
-        elif fleet and args.zenoh_config is None and args.zenoh_connect is None:
-            procs.append(_start_plain_router(router))
-            print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
-                  f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip
-        for cmd in controller_cmds:
-            controllers.append(
-                subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
-            )
-        procs[1:1] = controllers  # stopped before the router, which carries their last words
-        plant_done = None
-        while any(c.poll() is None for c in controllers):
-            if plant.poll() is not None:
-                if plant.returncode != 0:
-                    raise UsageError(f"the plant failed with status {plant.returncode}")
-                plant_done = plant_done or time.monotonic()
-                if time.monotonic() - plant_done > AFTER_PLANT_S:
-                    print(  # a controller that lost its vehicle waits for states for ever
-                        f"up: the plant finished {AFTER_PLANT_S:g} s ago; stopping the "
-                        "controllers still waiting for states",
-                        file=sys.stderr,
-                    )
-                    break
-            time.sleep(POLL_S)
+        _start(args, flight, plant_cmd, controller_cmds, router)
+        _watch(flight)
     except (KeyboardInterrupt, _Terminated):
         interrupted = True
         print("up: interrupted, stopping the plant and the controller", file=sys.stderr)
     finally:
-        # A second Ctrl-C or SIGTERM (`timeout` sends one to the process and one to its
-        # group) must not cut the shutdown short: the children get theirs from _stop.
-        previous_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        try:
-            _stop(procs)
-        finally:
-            signal.signal(signal.SIGINT, previous_int)
-            signal.signal(signal.SIGTERM, previous)
-    statuses = [p.returncode for p in procs]
-    outputs = [c.stdout.read() if c.stdout else "" for c in controllers]
-    if relay is not None:
-        relay.join(2.0)  # the plant has exited: its summary is the stream's last line
-    if fleet:
-        return _fleet_report(args, out, outputs, plant_summary, statuses, interrupted)
+        previous_int = signal.getsignal(signal.SIGINT)
+        stopped = _stop_all(flight)
+    try:
+        if not stopped:
+            return 130
+        return _report(args, out, flight, interrupted)
+    except KeyboardInterrupt:
+        print(f"up: stopped at once; not written: {NOT_WRITTEN}", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGINT, previous_int)
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
+    """The metrics from the truth, the plots, the report on stdout; the exit status."""
+    statuses = [p.returncode for p in flight.procs]
+    outputs = [c.stdout.read() if c.stdout else "" for c in flight.controllers]
+    if flight.relay is not None:
+        flight.relay.join(2.0)  # the plant has exited: its summary is the stream's last line
+    if args.vehicles > 1:
+        return _fleet_report(args, out, outputs, flight.plant_summary, statuses, interrupted,
+                             flight.followers)  # fmt: skip
     stdout = outputs[0] if outputs else ""
     controller_metrics = json.loads(stdout) if stdout.strip() else None
-    if controller_metrics is None:
+    metrics = _truth_metrics(flight.followers[0], controller_metrics)
+    if metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1
-    metrics = _truth_metrics(out, controller_metrics)
     from quadctl.offline.report import draw_report
 
     plots = draw_report(out)
     print(
-        f"up: record (true states from the plant), {TLOG_FILE} and {len(plots)} plots "
-        f"written to {out}",
+        f"up: record (true states from the plant), {TLOG_FILE}, flight.mcap and {len(plots)} "
+        f"plots written to {out}",
         file=sys.stderr,
     )
     mode = f"real time x{args.speed_factor or 1.0:g}" if realtime(args) else "lockstep"

@@ -1,0 +1,39 @@
+"""Child processes that never outlive their parent.
+
+`spawn` starts a quadctl process (or any command) with the parent's pid in its
+environment; `die_with_parent`, the first thing every quadctl process does, asks Linux to
+send it SIGTERM when that parent dies (`PR_SET_PDEATHSIG`, which holds even when the
+parent is SIGKILLed), and exits at once if the parent is already gone. SIGTERM is each
+daemon's clean stop: an orphan writes its logs and ends.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+
+PARENT_ENV = "QUADCTL_PARENT_PID"
+_PR_SET_PDEATHSIG = 1
+
+
+def spawn(cmd: list[str], **popen) -> subprocess.Popen:
+    """`subprocess.Popen(cmd, **popen)`, the child told to die with this process (call
+    it from the main thread: the death signal follows the thread that started the child)."""
+    env = dict(popen.pop("env", None) or os.environ)
+    env[PARENT_ENV] = str(os.getpid())
+    return subprocess.Popen(cmd, env=env, **popen)
+
+
+def die_with_parent() -> None:
+    """If `spawn` started this process: SIGTERM when the parent dies; exit now if it has."""
+    parent = os.environ.pop(PARENT_ENV, None)
+    if parent is None or not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+        return
+    if os.getppid() != int(parent):  # it died before the request was made
+        sys.exit(f"quadctl: the process that started this one ({parent}) has exited")
