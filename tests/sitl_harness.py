@@ -1,13 +1,19 @@
 """The SITL test harness: real quadctl daemons as subprocesses on loopback.
 
-Every process is started by the `daemons` fixture and stopped (SIGKILL at worst) when the
-test ends; ports are picked free by binding port 0; every wait is bounded.
+Every `Daemon` runs in its own process group and is stopped when its test ends, whatever
+happened (`close`: a signal, a bounded wait, then SIGKILL to the group; it never raises, so
+a test reports its own first failure, not its cleanup's); ports are picked free by binding
+port 0; every wait is bounded. `TEST_RUN_ENV` marks every process the run starts, so the
+session's end can check that none is left (tests/conftest.py).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -18,6 +24,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 CLI = [sys.executable, "-m", "quadctl"]
 WAIT_S = 30.0
+STOP_WAIT_S = 20.0  # `close` waits this long for a signalled daemon (its logs) before SIGKILL
+TEST_RUN_ENV = "QUADCTL_TEST_RUN"
+STARTED: list[Daemon] = []  # every Daemon of the current test (closed when it ends)
 
 
 class Listener:
@@ -73,7 +82,9 @@ class Daemon:
             stdout=stdout,
             stderr=subprocess.PIPE,
             text=True,
+            start_new_session=True,  # its own process group: `close` reaches its children
         )
+        STARTED.append(self)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -109,7 +120,10 @@ class Daemon:
         """Send `sig`, wait for the exit; the seconds it took."""
         start = time.monotonic()
         self.proc.send_signal(sig)
-        self.proc.wait(timeout=10.0)
+        try:
+            self.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"{self.args[0]} still running 10 s after {sig!r}") from None
         took = time.monotonic() - start
         self._reader.join(2.0)
         return took
@@ -121,9 +135,25 @@ class Daemon:
         raise AssertionError(f"no summary line in {self.lines}")
 
     def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
+        """SIGKILL to its process group, now."""
+        self.close(None)
+
+    def close(self, sig: int | None = signal.SIGINT, timeout: float = STOP_WAIT_S) -> int | None:
+        """Stop it and everything in its process group: `sig` (None: none), up to `timeout`
+        s for it to exit, then SIGKILL to the group. Never raises; its exit status (None if
+        it had to be killed)."""
+        status = self.proc.poll()
+        if status is None and sig is not None:
+            with contextlib.suppress(OSError):
+                self.proc.send_signal(sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                status = self.proc.wait(timeout)
+        with contextlib.suppress(OSError):  # whatever it left behind in its group
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(5.0)
+        self._reader.join(2.0)
+        return status
 
 
 def start_plant(daemons, port: int, *args: str) -> Daemon:
@@ -256,3 +286,43 @@ class Client:
         for sub in self._subs:
             sub.undeclare()
         self.session.close()
+
+
+def descendants(pid: int) -> set[int]:
+    """The live processes below `pid` (children, theirs, ...), from /proc."""
+    parents: dict[int, int] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z":
+                parents[int(entry)] = int(fields[1])  # field 4: the parent's pid
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def alive(pids: set[int]) -> set[int]:
+    """Those of `pids` still running (zombies count as gone)."""
+    left = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    left.add(pid)
+        except OSError:
+            continue
+    return left
+
+
+def wait_gone(pids: set[int], timeout: float) -> set[int]:
+    """Wait (at most `timeout` s) for `pids` to end; those still running."""
+    deadline = time.monotonic() + timeout
+    while (left := alive(pids)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return left

@@ -187,11 +187,7 @@ def test_send_addresses_one_vehicle_of_the_fleet(tmp_path):
     finally:
         for w in watchers:
             w.close()
-        up.proc.send_signal(signal.SIGINT)
-        try:
-            up.proc.wait(60)  # stopped, then every vehicle's metrics and plots
-        finally:
-            up.kill()
+        up.close()  # stopped, then every vehicle's metrics and plots
 
 
 def send(endpoint: str, vehicle: str, *point: float) -> subprocess.CompletedProcess:
@@ -259,11 +255,7 @@ def test_separation_events_conflicting_plans_and_a_router_restart(daemons, tmp_p
     finally:
         if watcher is not None:
             watcher.close()
-        up.proc.send_signal(signal.SIGINT)
-        try:
-            up.proc.wait(60)
-        finally:
-            up.kill()
+        up.close()  # stopped, then every vehicle's metrics and plots
 
 
 def test_real_time_priority_is_refused_where_it_would_starve_a_core():

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import signal
 import struct
 import subprocess
 
@@ -61,7 +60,7 @@ def quaternions(attitude: np.ndarray) -> np.ndarray:
 
 def test_simulate_writes_an_mcap_equal_to_its_record(tmp_path):
     """`simulate --out`: every per-step channel holds one message per step with the
-    foxglove schema named, poses equal to record.npz, the path once, the metrics as
+    foxglove schema named, poses equal to record.npy, the path once, the metrics as
     metadata."""
     done = subprocess.run([*CLI, "simulate", "--scenario", "3", "--duration", "2", "--out",
                            str(tmp_path), "--json"], capture_output=True, text=True,
@@ -93,7 +92,7 @@ def test_simulate_writes_an_mcap_equal_to_its_record(tmp_path):
 
 
 def test_up_writes_the_truth_beside_the_estimate(tmp_path):
-    """`up` (lockstep, 1 s): /pose/vehicle is the plant's truth (record.npz after the
+    """`up` (lockstep, 1 s): /pose/vehicle is the plant's truth (record.npy after the
     merge), /pose/estimate the controller's own record, step for step."""
     out = tmp_path / "up"
     done = subprocess.run([*CLI, "up", "--duration", "1", "--gcs", "none", "--json", "--out",
@@ -150,9 +149,5 @@ def test_the_live_view_serves_the_flight_over_websocket(tmp_path):
         assert all(b > a for a, b in itertools.pairwise(stamps))  # flying on
         assert np.all(np.abs(np.array(omegas) - 629.7) < 20.0)  # hovering: near ω_h
     finally:
-        up.proc.send_signal(signal.SIGINT)
-        try:
-            up.proc.wait(60)
-        finally:
-            up.kill()
+        up.close()  # stopped, then every vehicle's metrics and plots
     assert (tmp_path / "live" / MCAP_FILE).is_file()  # and the log of the flight

@@ -27,6 +27,7 @@ from sitl_harness import (
     start_plant,
 )
 
+from plant.daemon import RESEND_S
 from quadctl.offline.metrics import flight_metrics
 from quadctl.params import load_vehicle
 from quadctl.record import TRUTH_FILE, load, with_truth
@@ -282,7 +283,9 @@ def test_lockstep_through_loss_is_bit_identical(daemons, tmp_path):
     for key in clean:
         assert np.array_equal(clean[key], lossy[key]), key
     assert int(ps_lossy["resent"]) > 200
-    assert float(ps_lossy["resend_ms"]) < 5.0  # the adaptive timeout, not 50 ms
+    # the adaptive timeout (4 × the p90 round trip: ≈ 2–11 ms here, by the machine's
+    # load), not the fixed RESEND_S
+    assert float(ps_lossy["resend_ms"]) < RESEND_S * 1e3 / 2
     walls = float(ps_clean["wall_s"]), float(ps_lossy["wall_s"])
     print(f"\nlockstep {SECONDS} s: clean {walls[0]:.2f} s, 5 % loss {walls[1]:.2f} s wall")
 

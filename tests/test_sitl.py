@@ -502,7 +502,7 @@ def test_up_flies_and_writes_everything(tmp_path):
     metrics = json.loads(res.stdout)
     assert metrics["settle_time_s"] < 1.0
     assert max(metrics["peak_error_m"]) < 0.05
-    for name in ("record.npz", "controller_record.npz", "plant.npz", "flight.tlog", "path3d.png"):
+    for name in ("record.npy", "controller_record.npy", "plant.npy", "flight.tlog", "path3d.png"):
         assert (out / name).is_file()
     record, truth = load(out), load(out / TRUTH_FILE)  # the run's record holds the truth
     np.testing.assert_array_equal(record["position"], truth["position"][: len(record["t"])])
@@ -538,4 +538,4 @@ def test_up_stops_everything_on_ctrl_c(tmp_path):
     assert status == 130
     assert "interrupted" in stdout  # the metrics of the flight so far
     assert not any(Path(f"/proc/{pid}").exists() for pid in children)
-    assert (out / "record.npz").is_file()
+    assert (out / "record.npy").is_file()
