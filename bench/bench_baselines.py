@@ -16,7 +16,7 @@ import argparse
 from pathlib import Path
 
 from quadctl.control.laws import make_law
-from quadctl.offline.metrics import effort_metrics
+from quadctl.metrics import effort_metrics
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_vehicle
 

@@ -69,8 +69,8 @@ def _closed_loop_states(vehicle, gains, count: int) -> list:
     """`count` (state, specific force) of the helix flown in closed loop from its start,
     so the flight computer is timed on what it meets in flight (not saturated, on path)."""
     from plant.daemon import specific_force
-    from plant.dynamics import Quadrotor
     from quadctl.flight.computer import FlightComputer
+    from quadctl.model.dynamics import Quadrotor
 
     dt = 1.0 / gains.control_rate
     plant = Quadrotor(vehicle, dt, 1)
@@ -91,9 +91,9 @@ def floor(calls: int = 3000) -> None:
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
     from plant.daemon import specific_force
-    from plant.disturbances import for_scenario
-    from plant.dynamics import Quadrotor
     from quadctl.flight.computer import FlightComputer
+    from quadctl.model.disturbances import for_scenario
+    from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
 
     vehicle, gains = load_vehicle(), load_gains()

@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
+from quadctl.model.dynamics import Quadrotor
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 from quadctl.trajectory import Helix

@@ -76,9 +76,9 @@ PLANT_PIECES = [
     ("bridge.mavlink", "Decoder", "feed", "  MAVLink parse (CRC, unpack)"),
     ("plant.daemon", "SimulatedVehicle", "_on_command", "  on_command"),
     ("plant.daemon", "SimulatedVehicle", "step", "step"),
-    ("plant.dynamics", "Quadrotor", "step", "  model (RK4)"),
+    ("quadctl.model.dynamics", "Quadrotor", "step", "  model (RK4)"),
     ("plant.daemon", "SimulatedVehicle", "send_state", "send the state"),
-    ("plant.dynamics", "Quadrotor", "state", "  the state"),
+    ("quadctl.model.dynamics", "Quadrotor", "state", "  the state"),
     ("plant.daemon", None, "specific_force", "  specific force"),
     ("bridge.mavlink", None, "encode_hil_state", "  encode HIL_STATE"),
     ("bridge.link", "Link", "send", "  sendto"),
@@ -155,8 +155,8 @@ def warm(seconds: float = 10.0) -> None:
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
     from plant.daemon import specific_force
-    from plant.dynamics import Quadrotor
     from quadctl.flight.computer import EstimatorSettings, FlightComputer
+    from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
 
     vehicle = load_vehicle()

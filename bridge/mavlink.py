@@ -54,9 +54,6 @@ ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 HIL_ENABLED = mavlink2.MAV_MODE_FLAG_HIL_ENABLED
 LOCKSTEP = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 STATE_MESSAGES = {"euler": "HIL_STATE", "quaternion": "HIL_STATE_QUATERNION"}
-#: A plant replaces a command that arrived longer ago than this (simulated seconds) by
-#: motors off, as PX4's Gazebo plugin does; the controller's prediction knows it too.
-COMMAND_TIMEOUT_S = 0.2
 # Classes of pymavlink messages, for dispatch by type (BAD_DATA's `id` is 0, as HEARTBEAT's).
 HEARTBEAT = mavlink2.MAVLink_heartbeat_message
 TIMESYNC = mavlink2.MAVLink_timesync_message

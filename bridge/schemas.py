@@ -47,6 +47,19 @@ from typing import Annotated, Any
 import msgspec
 from msgspec import UNSET, Meta, Struct, UnsetType
 
+from quadctl.commands import (
+    DEFAULT_SPEED,
+    DEFAULT_VOLUME,
+    Command,
+    FlightVolume,
+    SchemaError,
+    SetpointCommand,
+    TrajectoryCommand,
+    Waypoint,
+    WaypointsCommand,
+)
+from quadctl.state import Vec3
+
 __all__ = [
     "COMMAND_KINDS",
     "DEFAULT_SPEED",
@@ -91,12 +104,10 @@ __all__ = [
     "keys",
 ]
 
-Vec3 = tuple[float, float, float]
 
 PAYLOAD_FIELD = "<payload>"
 MAX_PAYLOAD_BYTES = 256 * 1024  # raw payload cap, checked before JSON parsing
 MAX_WAYPOINTS = 1000
-DEFAULT_SPEED = 1.0  # m/s, waypoint cruise speed when "speed" is omitted
 MAX_SPEED = 20.0  # m/s, upper bound of the waypoint cruise speed
 MAX_VELOCITY = 20.0  # m/s, per-component bound of the setpoint velocity feed-forward
 MAX_ACCELERATION = 20.0  # m/s², per-component bound of the acceleration feed-forward
@@ -111,117 +122,6 @@ DEFAULT_VEHICLE = "uav1"
 FLOAT_MAX = 1.7976931348623157e308  # the largest finite float: "finite" in JSON Schema
 
 _SHORT = 64  # longest user-supplied text echoed into an error message
-
-
-class SchemaError(ValueError):
-    """A payload refused by the schema; ``field`` is the dotted path of the offending field."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
-        self.field = field
-        self.message = message
-
-    def __reduce__(self) -> tuple[type[SchemaError], tuple[str, str]]:
-        return (type(self), (self.field, self.message))
-
-
-# --------------------------------------------------------------------------- flight volume
-
-
-@dataclass(frozen=True)
-class FlightVolume:
-    """Allowed positions: ``|x| <= x_max``, ``|y| <= y_max``, ``z_min <= z <= z_max`` (m)."""
-
-    x_max: float = 100.0
-    y_max: float = 100.0
-    z_min: float = 0.0
-    z_max: float = 100.0
-
-    def __post_init__(self) -> None:
-        for name in ("x_max", "y_max", "z_min", "z_max"):
-            value = getattr(self, name)
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            if not ok or not math.isfinite(value):
-                raise ValueError(f"FlightVolume.{name} must be a finite number, got {value!r}")
-        if self.x_max <= 0 or self.y_max <= 0:
-            raise ValueError("FlightVolume.x_max and y_max must be > 0")
-        if self.z_min >= self.z_max:
-            raise ValueError("FlightVolume.z_min must be < z_max")
-
-    def contains(self, point: Sequence[float]) -> bool:
-        """True when ``point`` lies inside the volume (bounds included)."""
-        try:
-            self.check(point)
-        except SchemaError:
-            return False
-        return True
-
-    def check(self, point: Sequence[float], field: str = "position") -> Vec3:
-        """Return ``point`` as a float tuple, or raise SchemaError naming the component."""
-        x, y, z = (float(c) for c in point)
-        if not abs(x) <= self.x_max:
-            raise SchemaError(
-                f"{field}[0]", f"x={x!r} outside the flight volume |x| <= {self.x_max!r} m"
-            )
-        if not abs(y) <= self.y_max:
-            raise SchemaError(
-                f"{field}[1]", f"y={y!r} outside the flight volume |y| <= {self.y_max!r} m"
-            )
-        if not z >= self.z_min:
-            raise SchemaError(
-                f"{field}[2]", f"z={z!r} is below the flight volume z_min={self.z_min!r} m"
-            )
-        if not z <= self.z_max:
-            raise SchemaError(
-                f"{field}[2]", f"z={z!r} is above the flight volume z_max={self.z_max!r} m"
-            )
-        return (x, y, z)
-
-
-DEFAULT_VOLUME = FlightVolume()
-
-
-# --------------------------------------------------------------------------- commands
-# What a decoded command is (frozen; msgspec Structs only because they are cheap to build).
-
-
-class SetpointCommand(Struct, frozen=True):
-    """``quadctl/<v>/setpoint``: a position reference with optional feed-forward terms."""
-
-    position: Vec3
-    yaw: float = 0.0
-    velocity: Vec3 | None = None
-    acceleration: Vec3 | None = None
-
-
-class Waypoint(Struct, frozen=True):
-    """One waypoint of a ``quadctl/<v>/waypoints`` command."""
-
-    position: Vec3
-    yaw: float = 0.0
-
-
-class WaypointsCommand(Struct, frozen=True):
-    """``quadctl/<v>/waypoints``: 1..MAX_WAYPOINTS waypoints flown at ``speed`` m/s."""
-
-    waypoints: tuple[Waypoint, ...]
-    speed: float = DEFAULT_SPEED
-
-
-class TrajectoryCommand(Struct, frozen=True):
-    """``quadctl/<v>/trajectory``: a named trajectory.
-
-    ``helix`` is the paper's path and takes no parameters.  ``hover`` holds ``position``
-    with heading ``yaw``; ``position=None`` means hover where the vehicle's reference
-    currently is (``yaw`` still defaults to 0.0).
-    """
-
-    type: str
-    position: Vec3 | None = None
-    yaw: float = 0.0
-
-
-Command = SetpointCommand | WaypointsCommand | TrajectoryCommand
 
 
 Raw = bytes | bytearray | memoryview | str

@@ -19,6 +19,7 @@ import zenoh
 
 from bridge import schemas
 from bridge.schemas import FlightVolume, Keys, SchemaError
+from quadctl.commands import Event
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
@@ -202,7 +203,7 @@ class ControllerLink:
 
     def _refuse(self, kind: str, error: str) -> None:
         self._count(False)
-        self.publish_status("rejected", kind=kind, error=error)
+        self.publish_status(Event.REJECTED, kind=kind, error=error)
 
     def _on_put(self, kind: str, sample: zenoh.Sample) -> None:
         if sample.kind != zenoh.SampleKind.PUT:

@@ -52,9 +52,9 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link
-from plant.disturbances import for_scenario
-from plant.dynamics import Quadrotor
-from quadctl.params import VehicleParams
+from quadctl.model.disturbances import for_scenario
+from quadctl.model.dynamics import Quadrotor
+from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
 from quadctl.record import TruthRecorder
 from quadctl.state import Vec3, rotation
 
@@ -69,7 +69,7 @@ _RTT_SAMPLES = 64  # lockstep: round trips the resend timeout looks at
 LATENCY_KEPT = 1 << 17  # lockstep latency percentiles are of the most recent 131,072 states
 JITTER_BIN_S = 1e-7  # the jitter's percentiles are counted in 0.1 µs bins,
 JITTER_BINS = 200_000  # up to 20 ms
-STALE_S = wire.COMMAND_TIMEOUT_S  # real time: an older command means motors off (sim. s)
+STALE_S = COMMAND_TIMEOUT_S  # real time: an older command means motors off (sim. s)
 SPIN_S = 0.002  # real time: busy-wait this close to a deadline instead of sleeping (default)
 SLEEP_CHUNK_S = 0.0005  # real time: longest single sleep (longer ones oversleep more on a VM)
 REANCHOR_PERIODS = 10  # real time: further behind than this, restart the clock

@@ -15,6 +15,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+#: A plant replaces a command that arrived longer ago than this (simulated seconds) by
+#: motors off, as PX4's Gazebo plugin does; the controller's prediction knows it too.
+COMMAND_TIMEOUT_S = 0.2
+
 Vec3 = tuple[float, float, float]
 
 

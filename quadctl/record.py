@@ -23,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadctl.control import ControlOutput
-from quadctl.state import Reference, VehicleState
+from quadctl.state import ControlOutput, Reference, VehicleState
 
 RECORD_FILE = "record.npy"
 TRUTH_FILE = "plant.npy"

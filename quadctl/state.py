@@ -1,4 +1,5 @@
-"""The two value types that flow around the control loop.
+"""The value types that flow around the control loop: the state, the reference, and what a
+control law commands.
 
 Everything here is in the world frame of SPEC §1: ENU (x east, y north, z up), body FLU,
 ZYX Euler angles [roll, pitch, yaw], SI units. Vectors are plain 3-tuples of floats: the
@@ -77,3 +78,18 @@ class Reference(NamedTuple):
     velocity: Vec3 = ZERO3
     acceleration: Vec3 = ZERO3
     yaw: float = 0.0
+
+
+class ControlOutput(NamedTuple):
+    """One control step: motor speeds and the intermediate signals worth logging, among
+    them the sliding-mode internals (zero when not computed)."""
+
+    omega: tuple[float, float, float, float]  # rad/s, motors 1..4
+    thrust: float  # u_th, N (demanded)
+    torque: Vec3  # τ, N m (demanded)
+    eta_d: Vec3  # filtered η^d, rad
+    saturated: bool  # a motor was at a limit
+    surface: Vec3 = ZERO3  # s_o of (29), m/s
+    rate_error: Vec3 = ZERO3  # ξ^e of (6), rad/s: the inner switching variable of (25)
+    disturbance_outer: Vec3 = ZERO3  # Δf̂_o, m/s² (quadctl.control.observer)
+    disturbance_inner: Vec3 = ZERO3  # Δf̂_I, rad/s²

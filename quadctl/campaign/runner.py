@@ -27,7 +27,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from quadctl.campaign.spec import DISPERSIONS, CampaignSpec, dispersed_vehicle, load_spec
-from quadctl.offline.metrics import METRIC_KEYS
+from quadctl.metrics import METRIC_KEYS
 from quadctl.offline.simulate import RunSettings, Sensing, fly_offline
 from quadctl.params import load_vehicle
 

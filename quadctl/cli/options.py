@@ -178,7 +178,7 @@ def progress_bar(label: str, unit: str, bar_format: str | None = None):
 
 
 def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
-    from quadctl.offline.metrics import format_metrics
+    from quadctl.metrics import format_metrics
 
     text = json.dumps(metrics) if as_json else format_metrics(metrics, header)
     try:
@@ -189,7 +189,7 @@ def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
 
 def flight_volume(text: str):
     """`XMAX,YMAX,ZMIN,ZMAX` in metres -> bridge.schemas.FlightVolume."""
-    from bridge.schemas import FlightVolume
+    from quadctl.commands import FlightVolume
 
     try:
         return FlightVolume(*(float(p) for p in text.split(",")))

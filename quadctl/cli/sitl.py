@@ -557,7 +557,7 @@ def _open_vehicle_links(args, i: int, name: str, links: list) -> tuple:
 
 
 def _controller_settings(args, i: int, name: str):
-    from bridge.schemas import DEFAULT_VOLUME
+    from quadctl.commands import DEFAULT_VOLUME
     from quadctl.fleet.separation import DEFAULT_THRESHOLD_M
     from quadctl.flight.computer import EstimatorSettings
     from quadctl.flight.daemon import ControllerSettings
@@ -601,7 +601,7 @@ def _controller_session(args, names: list[str], links: list):
 
 def _parameter_store(path: str | None):
     """The store of `--params FILE` (loaded now: a bad file is one error line)."""
-    from bridge.gcs import ParamError, ParameterStore
+    from quadctl.flight.gcs import ParamError, ParameterStore
 
     try:
         return ParameterStore(path)

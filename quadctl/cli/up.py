@@ -247,7 +247,7 @@ def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None) ->
     blocks (the controller's record with the plant's true states, as the run's record.npy;
     the controller's own stays controller_record.npy), the metrics of that record, then
     flight.mcap closed with them. The controller's metrics when the plant wrote no truth."""
-    from quadctl.offline.metrics import flight_metrics
+    from quadctl.metrics import flight_metrics
     from quadctl.record import load
 
     record = follower.finish()
@@ -349,7 +349,7 @@ def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted
                   followers: list[FlightFollower]) -> int:  # fmt: skip
     """Each vehicle's metrics from its truth, its plots, one plot of the fleet; one JSON
     object (`--json`) or a table with a row per vehicle."""
-    from quadctl.offline.metrics import format_fleet
+    from quadctl.metrics import format_fleet
     from quadctl.offline.report import draw_fleet, draw_report
 
     vehicles = []

@@ -7,8 +7,6 @@ Its integrator and filter advance by the time elapsed between the states it is g
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 from quadctl.airframe import Mixer
 from quadctl.control.attitude import AttitudeController
 from quadctl.control.command_filter import CommandFilter
@@ -16,22 +14,7 @@ from quadctl.control.observer import DisturbanceObserver
 from quadctl.control.position import PositionController
 from quadctl.control.switching import BoundaryLayerShare
 from quadctl.params import Gains, VehicleParams
-from quadctl.state import ZERO3, Reference, Vec3, VehicleState, elapsed
-
-
-class ControlOutput(NamedTuple):
-    """One control step: motor speeds and the intermediate signals worth logging, among
-    them the sliding-mode internals (zero when not computed)."""
-
-    omega: tuple[float, float, float, float]  # rad/s, motors 1..4
-    thrust: float  # u_th, N (demanded)
-    torque: Vec3  # τ, N m (demanded)
-    eta_d: Vec3  # filtered η^d, rad
-    saturated: bool  # a motor was at a limit
-    surface: Vec3 = ZERO3  # s_o of (29), m/s
-    rate_error: Vec3 = ZERO3  # ξ^e of (6), rad/s: the inner switching variable of (25)
-    disturbance_outer: Vec3 = ZERO3  # Δf̂_o, m/s² (quadctl.control.observer)
-    disturbance_inner: Vec3 = ZERO3  # Δf̂_I, rad/s²
+from quadctl.state import ControlOutput, Reference, VehicleState, elapsed
 
 
 class CascadedController:

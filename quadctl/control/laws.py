@@ -1,21 +1,18 @@
 """The control laws a flight can fly, by name.
 
 `bsmc` is the paper's cascade (`quadctl.control.cascade`, gains `paper`, `tuned` or a
-file, by scenario case). Every other law is a module of this package that defines `NAME`,
-`GAINS` (its gains dataclass) and `LAW` (`LAW(vehicle, gains)` with `reset(state, ref)`,
-`step(state, ref) → ControlOutput` and `sliding(out)`), with its gains shipped as
-`quadctl/data/gains_<NAME>.toml` and loaded as strictly as every parameter file: a new
-law is one module and one TOML, found here by itself (the baselines `pid` and `se3` are
-found so).
+file, by scenario case). Every other law is a module of this package listed in `BASELINES`
+that defines `NAME`, `GAINS` (its gains dataclass) and `LAW` (`LAW(vehicle, gains)` with
+`reset(state, ref)`, `step(state, ref) → ControlOutput` and `sliding(out)`), with its
+gains shipped as `quadctl/data/gains_<NAME>.toml` and loaded as strictly as every
+parameter file: a new law is one module, one TOML and one line of the table.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-from functools import lru_cache
 from types import ModuleType
 
+from quadctl.control import pid, se3
 from quadctl.params import (
     GAIN_PRESETS,
     ConfigError,
@@ -28,20 +25,11 @@ from quadctl.params import (
 BSMC = "bsmc"
 
 
-@lru_cache(maxsize=1)
-def _baselines() -> dict[str, ModuleType]:
-    import quadctl.control as package
-
-    found = {}
-    for info in pkgutil.iter_modules(package.__path__):
-        module = importlib.import_module(f"quadctl.control.{info.name}")
-        if hasattr(module, "NAME") and hasattr(module, "LAW") and hasattr(module, "GAINS"):
-            found[module.NAME] = module
-    return found
+BASELINES: dict[str, ModuleType] = {pid.NAME: pid, se3.NAME: se3}  # the law table
 
 
 def law_names() -> tuple[str, ...]:
-    return (BSMC, *sorted(_baselines()))
+    return (BSMC, *sorted(BASELINES))
 
 
 def load_law_gains_of(name: str, gains: str | None, scenario: int = 1):
@@ -74,7 +62,7 @@ def make_law(name: str, vehicle: VehicleParams, gains: str | None, scenario: int
 
 
 def law_module(name: str) -> ModuleType:
-    module = _baselines().get(name)
+    module = BASELINES.get(name)
     if module is None:
         raise ConfigError(f"unknown controller {name!r} (known: {', '.join(law_names())})")
     return module

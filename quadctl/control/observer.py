@@ -6,7 +6,7 @@ motion measured between two states: over the interval [t₀, t₁]
     Δf̂_o = (v₁ − v₀)/Δt − v̇(x₀)|Δf=0            (1d), (3b)
     Δf̂_I = (ξ₁ − ξ₀)/Δt − ξ̇(x₀)|Δf=0            (1b), (3a)
 
-(the model's own derivative, `plant.dynamics.Quadrotor.derivative`, the one source of
+(the model's own derivative, `quadctl.model.dynamics.Quadrotor.derivative`, the one source of
 the model, at the interval's start: one evaluation a step; its error, ½Δt times the
 change of the modelled acceleration, is mm/s² in flight), low-passed over
 `time_constant`. Whatever the model does not
@@ -17,7 +17,7 @@ estimate says whether they hold now. Passive: it never changes a command.
 
 from __future__ import annotations
 
-from plant.dynamics import Quadrotor, state_vector
+from quadctl.model.dynamics import Quadrotor, state_vector
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState, elapsed
 

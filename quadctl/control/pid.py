@@ -26,10 +26,9 @@ import math
 from dataclasses import dataclass, field
 
 from quadctl.airframe import Mixer
-from quadctl.control.cascade import ControlOutput
 from quadctl.control.geometry import ThrustVector, euler_of, quaternion_of
 from quadctl.params import NON_NEGATIVE, POSITIVE, Vec3, VehicleParams
-from quadctl.state import Reference, VehicleState, elapsed
+from quadctl.state import ControlOutput, Reference, VehicleState, elapsed
 
 NAME = "pid"
 

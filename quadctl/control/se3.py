@@ -21,10 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from quadctl.airframe import Mixer
-from quadctl.control.cascade import ControlOutput
 from quadctl.control.geometry import ThrustVector, euler_of
 from quadctl.params import POSITIVE, VehicleParams
-from quadctl.state import Reference, VehicleState
+from quadctl.state import ControlOutput, Reference, VehicleState
 
 NAME = "se3"
 

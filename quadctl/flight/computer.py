@@ -22,10 +22,7 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass, replace
 
-from bridge.mavlink import COMMAND_TIMEOUT_S
-from bridge.schemas import DEFAULT_VOLUME, FlightVolume
-from plant.dynamics import state_vector
-from quadctl.control import ControlOutput
+from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume, Notice
 from quadctl.control.laws import BSMC, build_law
 from quadctl.flight.estimator import (
     ESTIMATOR_SOURCES,
@@ -36,8 +33,9 @@ from quadctl.flight.estimator import (
 from quadctl.flight.modes import Commander, Motors, Verdict
 from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, Flying, ReferenceManager
-from quadctl.params import Gains, LimitParams, VehicleParams
-from quadctl.state import ZERO3, Reference, Vec3, VehicleState, elapsed
+from quadctl.model.dynamics import state_vector
+from quadctl.params import COMMAND_TIMEOUT_S, Gains, LimitParams, VehicleParams
+from quadctl.state import ZERO3, ControlOutput, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
 
 INITIAL_TRAJECTORIES = ("helix", "hover")
@@ -227,7 +225,7 @@ class FlightComputer:
 
         def done(ok: bool, error: str | None) -> None:
             if not ok and error and error != "superseded by a newer command":
-                self.notices.append(("plan", f"{kind} refused: {error}"))
+                self.notices.append((Notice.PLAN, f"{kind} refused: {error}"))
 
         self.references.submit(kind, plan, done, route)
 
@@ -333,7 +331,7 @@ class FlightComputer:
         if plan is not None:
             self._fly(plan, type(plan).__name__.lower(), "commander")
         while commander.notices:
-            self.notices.append(("flight", commander.notices.popleft()))
+            self.notices.append((Notice.FLIGHT, commander.notices.popleft()))
         ref = self.references.sample(t)
         if self.references.events:
             self._take_events()
@@ -358,12 +356,12 @@ class FlightComputer:
         while events:
             event = events.popleft()
             kind = event["event"]
-            if kind == "accepted" and event.get("kind") == self._awaited:
+            if kind == Event.ACCEPTED and event.get("kind") == self._awaited:
                 self._plan_kind, self._awaited = self._awaited, None
-            elif kind == "trajectory_finished" and self._plan_kind is not None:
+            elif kind == Event.TRAJECTORY_FINISHED and self._plan_kind is not None:
                 self._plan_kind = None
                 self.commander.plan_finished()
-            elif kind == "mission_item_reached":
+            elif kind == Event.MISSION_ITEM_REACHED:
                 self.commander.mission_progress(event["index"])
             self.events.append(event)
 

@@ -1,7 +1,7 @@
 """`quadctl controller`: the control law of SPEC §2 behind MAVLink links (SPEC §4, §7).
 
 The controller starts the exchange with a HEARTBEAT to the plant and answers with
-HIL_ACTUATOR_CONTROLS. The GCS link is served by `bridge.gcs.GcsServer` (commands,
+HIL_ACTUATOR_CONTROLS. The GCS link is served by `quadctl.flight.gcs.GcsServer` (commands,
 missions, parameters, offboard setpoints in; ACKs and telemetry out, at the message
 intervals of simulated time it keeps), polled between the plant's messages; HEARTBEAT (the
 commander's mode and armed flag) and the link's health (SYS_STATUS, NAMED_VALUE_FLOAT) go
@@ -49,18 +49,18 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
-from bridge.gcs import GcsServer, ParameterStore, telemetry
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink, FleetWatch
-from quadctl.control import ControlOutput
+from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume
 from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor, sample_plan
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
+from quadctl.flight.gcs import GcsServer, ParameterStore, telemetry
 from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
 from quadctl.flight_log import LiveChannels
-from quadctl.offline.metrics import flight_metrics
+from quadctl.metrics import flight_metrics
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
-from quadctl.state import VehicleState
+from quadctl.state import ControlOutput, VehicleState
 
 FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
@@ -96,7 +96,7 @@ class ControllerSettings:
     system: int = 1
     estimator: EstimatorSettings = DEFAULT_ESTIMATOR
     vehicle_name: str = schemas.DEFAULT_VEHICLE
-    volume: schemas.FlightVolume = schemas.DEFAULT_VOLUME
+    volume: FlightVolume = DEFAULT_VOLUME
     on_ground: bool = False  # start disarmed on the ground, waiting for a GCS or zenoh
     separation: float = DEFAULT_THRESHOLD_M  # a fleet: closer than this to another is said
     law: str = "bsmc"  # the control law (`quadctl.control.laws`); the gains are its
@@ -248,7 +248,7 @@ class ControllerDaemon:
         for other, distance in monitor.crossings(p):
             text = f"within {distance:.2f} m of {other} (separation {monitor.threshold:g} m)"
             print(f"{self.tag}: separation: {text}", file=sys.stderr, flush=True)
-            link.publish_status("separation", vehicle=other, distance_m=round(distance, 3))
+            link.publish_status(Event.SEPARATION, vehicle=other, distance_m=round(distance, 3))
         if now >= self._next_plan_pub and self.fc.references is not None:
             self._publish_plan(now)
 
@@ -461,7 +461,7 @@ class ControllerDaemon:
             if station is not None:
                 self._to_gcs(station.on_event(self.fc, event))
             if link is not None:
-                if event["event"] == "accepted":
+                if event["event"] == Event.ACCEPTED:
                     self._next_plan_pub = 0.0  # a new plan: tell the fleet at once
                 link.publish_status(event.pop("event"), **event)
 
@@ -543,7 +543,7 @@ class ControllerDaemon:
         self._heartbeat(now, force=True)
         if self.zenoh is not None:
             self.zenoh.publish_status(
-                "failsafe", reason="no state from the plant", t=self._newest_t()
+                Event.FAILSAFE, reason="no state from the plant", t=self._newest_t()
             )
 
     def _newest_t(self) -> float:
@@ -609,7 +609,7 @@ class ControllerDaemon:
         if degraded == self._link_degraded or (not degraded and not recovered):
             return
         self._link_degraded = degraded
-        event = "link_degraded" if degraded else "link_recovered"
+        event = Event.LINK_DEGRADED if degraded else Event.LINK_RECOVERED
         print(
             f"{self.tag}: {event.replace('_', ' ')}: {h['loss']:.1%} of the states lost, "
             f"{h['reordered']} reordered, {h['duplicates']} duplicated in the last second, "

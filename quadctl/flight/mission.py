@@ -1,6 +1,6 @@
 """Missions: items in the world frame, and the smooth trajectory that flies them (SPEC §7).
 
-A ground station's mission (`bridge.gcs.missions` turns MISSION_ITEM_INT into these
+A ground station's mission (`quadctl.flight.gcs.missions` turns MISSION_ITEM_INT into these
 items) is flown like zenoh waypoints: consecutive waypoints at one speed and without a
 hold are one C2 waypoint trajectory through all of them; a hold stops at its waypoint
 for its time; a change of speed starts a new group; a takeoff climbs straight up; LAND and

@@ -4,7 +4,7 @@ the vehicle model under the commands already sent (SPEC §7, a Smith predictor).
 In real time the newest state is already old when it arrives (the link's delay, a lost
 datagram) and a command acts later still (the way back). The controller computes each
 command for the state the vehicle will have when it acts: from the estimate at t_s it
-integrates eqs. (1)–(5) — `plant.dynamics.Quadrotor`, the plant's own model, the one
+integrates eqs. (1)–(5) — `quadctl.model.dynamics.Quadrotor`, the plant's own model, the one
 source of it — interval by interval to the target time, each interval under the motor
 command in force then (`CommandHistory`), with the translational disturbance estimated
 from the accelerometer held constant. On a clean link the newest state is the target's
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
 
-from plant.dynamics import Quadrotor, state_vector
+from quadctl.model.dynamics import Quadrotor, state_vector
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
 

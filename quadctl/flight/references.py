@@ -21,7 +21,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from bridge.schemas import (
+from quadctl.commands import (
+    Event,
     FlightVolume,
     SchemaError,
     SetpointCommand,
@@ -373,7 +374,7 @@ class ReferenceManager:
             self._arrival = request.received
             self.events.append(
                 {
-                    "event": "accepted",
+                    "event": Event.ACCEPTED,
                     "kind": request.kind,
                     "route": request.route,
                     "mode": ready.trajectory.name,
@@ -404,14 +405,14 @@ class ReferenceManager:
             items = self._items
             while self._next_waypoint < len(items) and t >= items[self._next_waypoint][1]:
                 index, at = items[self._next_waypoint]
-                self.events.append({"event": "mission_item_reached", "index": index, "t": at})
+                self.events.append({"event": Event.MISSION_ITEM_REACHED, "index": index, "t": at})
                 self._next_waypoint += 1
         elif self._is_waypoints:
             times = active.waypoint_times
             while self._next_waypoint < len(times) and t >= times[self._next_waypoint]:
                 self.events.append(
                     {
-                        "event": "waypoint_reached",
+                        "event": Event.WAYPOINT_REACHED,
                         "index": self._next_waypoint,
                         "of": len(times),
                         "t": times[self._next_waypoint],
@@ -421,7 +422,7 @@ class ReferenceManager:
         end = active.end_time
         if not self._finished and end is not None and t >= end:
             self._finished = True
-            self.events.append({"event": "trajectory_finished", "mode": active.name, "t": end})
+            self.events.append({"event": Event.TRAJECTORY_FINISHED, "mode": active.name, "t": end})
 
     # --- planner thread ---------------------------------------------------------------
 

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from plant.disturbances import for_scenario
-from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
-from quadctl.offline.metrics import flight_metrics
+from quadctl.metrics import flight_metrics
+from quadctl.model.disturbances import for_scenario
+from quadctl.model.dynamics import Quadrotor
 from quadctl.params import Gains, VehicleParams
 from quadctl.record import Recorder
 from quadctl.state import VehicleState

@@ -16,7 +16,7 @@ import math
 
 from bridge import mavlink as wire
 from bridge.frames import Home, geodetic_to_enu
-from bridge.schemas import FlightVolume, SchemaError, SetpointCommand
+from quadctl.commands import FlightVolume, SchemaError, SetpointCommand
 
 m2 = wire.mavlink2
 VELOCITY_LEAD_S = 0.2

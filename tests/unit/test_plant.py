@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant.disturbances import DrydenGust, WhiteNoise, for_scenario
-from plant.dynamics import Quadrotor
 from quadctl.airframe import Mixer, allocation_matrix
+from quadctl.model.disturbances import DrydenGust, WhiteNoise, for_scenario
+from quadctl.model.dynamics import Quadrotor
 from quadctl.params import MotorParams
 
 DT = 0.002

@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from quadctl.commands import Notice
+
 NAME_LEN = 16
 
 
@@ -125,7 +127,7 @@ class ParameterStore:
             try:
                 BY_NAME[name].set(fc, value)
             except ValueError as exc:
-                fc.notices.append(("params", f"{name} = {value:g} not applied: {exc}"))
+                fc.notices.append((Notice.PARAMS, f"{name} = {value:g} not applied: {exc}"))
 
     def set(self, fc, name: str, value: float) -> str | None:
         """Set `name` to `value` on `fc`: None, or why not (nothing changes then)."""

@@ -1,6 +1,6 @@
 """The ground plane (SPEC §7): contact of the vehicle's legs with z = height.
 
-Applied to the state after each integration substep (`plant.dynamics.Quadrotor`), as a
+Applied to the state after each integration substep (`quadctl.model.dynamics.Quadrotor`), as a
 projection: below the plane the vehicle is put back on it, and a downward velocity is
 removed (an inelastic touchdown: no bounce). While the thrust does not carry the weight
 the ground does: the normal force N = m (g − thrust along z), Coulomb friction μN slows or

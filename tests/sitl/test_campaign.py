@@ -275,7 +275,7 @@ def test_a_campaign_compares_laws(tmp_path):
     """Gain sets naming other laws (`pid`, `se3:FILE`) fly them on the same drawn vehicles;
     a replay of a baseline's run is its row."""
     se3 = tmp_path / "se3.toml"
-    se3.write_text((Path(__file__).parents[1] / "quadctl/data/gains_se3.toml").read_text())
+    se3.write_text((Path(__file__).parents[2] / "quadctl/data/gains_se3.toml").read_text())
     spec = write_spec(tmp_path, runs=2)
     laws = 'gains = ["tuned", "pid", "se3:se3.toml"]'
     spec.write_text(spec.read_text().replace('gains = ["tuned", "paper"]', laws))
@@ -290,7 +290,7 @@ def test_a_campaign_compares_laws(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "path", sorted((Path(__file__).parents[1] / "campaigns").glob("*.toml")), ids=lambda p: p.name
+    "path", sorted((Path(__file__).parents[2] / "campaigns").glob("*.toml")), ids=lambda p: p.name
 )
 def test_every_shipped_campaign_file_loads(path):
     """campaigns/: each spec loads with every gain set it names (and its [tune], if any);

@@ -8,7 +8,11 @@ import sys
 
 import pytest
 
-from quadctl.offline.metrics import METRIC_KEYS
+from bridge import schemas
+from quadctl.commands import FlightVolume
+from quadctl.metrics import METRIC_KEYS
+
+SMALL = FlightVolume(x_max=5, y_max=5, z_min=0.5, z_max=10)  # as test_schema_contract's
 
 
 def quadctl(*args, timeout=120):
@@ -125,3 +129,32 @@ def test_a_terminal_sees_a_progress_bar_and_a_pipe_plain_lines(tmp_path):
     piped = subprocess.run([sys.executable, "-m", "quadctl", "simulate", "--duration", "2"],
                            capture_output=True, text=True, timeout=60)  # fmt: skip
     assert "simulate: t = 2.0 / 2.0 s (100 %)" in piped.stderr and "█" not in piped.stderr
+
+
+def test_the_schema_command_writes_and_prints_them(tmp_path):
+    cli = [sys.executable, "-m", "quadctl", "schema"]
+    run = subprocess.run([*cli, "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert sorted(run.stdout.split()) == sorted(
+        str(tmp_path / f"{n}.json") for n in schemas.SCHEMA_NAMES
+    )
+    for name, schema in schemas.json_schemas().items():
+        assert json.loads((tmp_path / f"{name}.json").read_text(encoding="utf-8")) == schema
+    run = subprocess.run(
+        [*cli, "waypoints", "--flight-volume", "5,5,0.5,10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (
+        run.returncode == 0 and json.loads(run.stdout) == schemas.json_schemas(SMALL)["waypoints"]
+    )
+    run = subprocess.run([*cli, "setpoints"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and "no schema 'setpoints'; allowed: setpoint," in run.stderr
+    run = subprocess.run(
+        [*cli, "--live", "--flight-volume", "5,5,0.5,10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2 and "--live prints the controller's own" in run.stderr

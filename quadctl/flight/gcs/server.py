@@ -22,10 +22,10 @@ import math
 
 from bridge import mavlink as wire
 from bridge.frames import Home, LocalTangentPlane, geodetic_to_enu
-from bridge.gcs import offboard, telemetry
-from bridge.gcs.missions import RELATIVE_FRAMES, MissionError, MissionServer, to_item
-from bridge.gcs.params import NAME_LEN, PARAMETERS, ParameterStore
-from bridge.schemas import FlightVolume, SchemaError
+from quadctl.commands import Event, FlightVolume, SchemaError
+from quadctl.flight.gcs import offboard, telemetry
+from quadctl.flight.gcs.missions import RELATIVE_FRAMES, MissionError, MissionServer, to_item
+from quadctl.flight.gcs.params import NAME_LEN, PARAMETERS, ParameterStore
 from quadctl.flight.modes import Mode
 
 m2 = wire.mavlink2
@@ -304,7 +304,7 @@ class GcsServer:
 
     def on_event(self, fc, event: dict) -> list[bytes]:
         """A flight event (the reference manager's) a GCS should hear of."""
-        if event["event"] == "mission_item_reached":
+        if event["event"] == Event.MISSION_ITEM_REACHED:
             return [
                 telemetry.mission_item_reached(self.mav, event["index"]),
                 self._mission_current(fc),

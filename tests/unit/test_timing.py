@@ -17,7 +17,6 @@ from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
 from bridge.impair import Impairment, LinkImpairer
 from plant.daemon import specific_force
-from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.estimator import (
@@ -27,6 +26,7 @@ from quadctl.flight.estimator import (
 )
 from quadctl.flight.link_clock import ARRIVAL_PHASE, LinkClock, LinkHealth, SpeedMeter
 from quadctl.flight.predictor import CommandHistory, StatePredictor
+from quadctl.model.dynamics import Quadrotor
 from quadctl.state import VehicleState, elapsed
 from quadctl.trajectory import Helix
 

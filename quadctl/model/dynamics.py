@@ -12,7 +12,7 @@ State X = [φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz] (ENU world, FLU body, ZYX E
 [ω_min, ω_max]; the optional first-order lag ω̇ = (ω_cmd − ω)/T_m is solved exactly over
 each substep, so RK4 sees the motor speed at its stage times. Disturbances are held
 constant over one control period (zero-order hold). After each substep the ground plane
-(`plant.ground`) takes the vehicle's weight when it stands on it. Plain float math
+(`quadctl.model.ground`) takes the vehicle's weight when it stands on it. Plain float math
 throughout: at this size it is several times faster than numpy.
 """
 
@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from plant.ground import Ground
 from quadctl.airframe import allocation_matrix
+from quadctl.model.ground import Ground
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
 

@@ -7,7 +7,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ROOT = Path(__file__).parents[1]
+import pytest
+
+ROOT = Path(__file__).parents[2]
 PACKAGES = ("quadctl", "plant", "bridge")
 
 
@@ -62,3 +64,48 @@ def test_no_module_imports_itself_through_others():
         if node not in state:
             visit(node)
     assert not cycles, "\n".join(" → ".join(c) for c in cycles)
+
+
+def reach(start: str, graph: dict[str, set[str]]) -> set[str]:
+    """Every module `start` imports, directly or through others."""
+    seen, todo = set(), [start]
+    while todo:
+        for nxt in graph[todo.pop()] - seen:
+            seen.add(nxt)
+            todo.append(nxt)
+    return seen
+
+
+def graph() -> dict[str, set[str]]:
+    known = modules()
+    return {name: imports(path, known) - {name} for name, path in known.items()}
+
+
+def under(name: str, *packages: str) -> bool:
+    return any(name == p or name.startswith(p + ".") for p in packages)
+
+
+# (who, what they must not reach, why): the arrows between packages run one way
+RULES = [
+    (("quadctl.control", "quadctl.model"),
+     ("quadctl.flight", "bridge", "quadctl.cli", "quadctl.offline", "quadctl.campaign", "plant"),
+     "the laws and the model are pure: nothing above them"),
+    (("bridge",), ("quadctl.flight", "quadctl.control", "quadctl.cli", "plant"),
+     "the wire knows no flight"),
+    (("plant",), ("quadctl.control", "quadctl.flight"), "the plant process flies no law"),
+    (("plant.daemon", "quadctl.flight.daemon"), ("quadctl.offline", "quadctl.campaign"),
+     "a daemon does no offline work"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("sources", "forbidden", "why"), RULES, ids=[r[2] for r in RULES])
+def test_imports_run_one_way_between_packages(sources, forbidden, why):
+    g = graph()
+    broken = {
+        f"{name} → {target}"
+        for name in g
+        if under(name, *sources)
+        for target in reach(name, g)
+        if under(target, *forbidden)
+    }
+    assert not broken, f"{why}:\n" + "\n".join(sorted(broken))

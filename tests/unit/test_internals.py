@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
+from quadctl.model.dynamics import Quadrotor
 from quadctl.offline.report import draw_report
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle

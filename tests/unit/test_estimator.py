@@ -7,9 +7,9 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
 from plant.daemon import specific_force
-from plant.dynamics import Quadrotor
 from quadctl.control import CascadedController
 from quadctl.flight.estimator import StateEstimator, accelerometer_acceleration
+from quadctl.model.dynamics import Quadrotor
 from quadctl.trajectory import Helix
 
 

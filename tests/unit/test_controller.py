@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from plant.dynamics import Quadrotor
 from quadctl.airframe import Mixer
 from quadctl.control import CascadedController
 from quadctl.control.attitude import AttitudeController
 from quadctl.control.command_filter import CommandFilter
 from quadctl.control.switching import sgn
+from quadctl.model.dynamics import Quadrotor
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import MotorParams, load_gains
 from quadctl.state import Reference

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -26,7 +24,7 @@ from test_schemas import BAD, BAD_ACKS, BAD_STATES, WP, encode_state, state_args
 from bridge import schemas
 from bridge.schemas import MAX_PAYLOAD_BYTES, FlightVolume, SchemaError
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "schemas"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "schemas"
 SMALL = FlightVolume(x_max=5, y_max=5, z_min=0.5, z_max=10)
 VALIDATORS = {
     volume: {name: Draft202012Validator(s) for name, s in schemas.json_schemas(volume).items()}
@@ -273,32 +271,3 @@ def test_generated_payloads_are_judged_alike(data, kind, small):
     raw = dumps(data.draw(COMMAND_OBJECTS[kind]))
     volume = SMALL if small else schemas.DEFAULT_VOLUME
     assert controller_takes(kind, raw, volume) == schema_takes(kind, raw, volume), raw
-
-
-def test_the_schema_command_writes_and_prints_them(tmp_path):
-    cli = [sys.executable, "-m", "quadctl", "schema"]
-    run = subprocess.run([*cli, "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 0, run.stderr
-    assert sorted(run.stdout.split()) == sorted(
-        str(tmp_path / f"{n}.json") for n in schemas.SCHEMA_NAMES
-    )
-    for name, schema in schemas.json_schemas().items():
-        assert json.loads((tmp_path / f"{name}.json").read_text(encoding="utf-8")) == schema
-    run = subprocess.run(
-        [*cli, "waypoints", "--flight-volume", "5,5,0.5,10"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert (
-        run.returncode == 0 and json.loads(run.stdout) == schemas.json_schemas(SMALL)["waypoints"]
-    )
-    run = subprocess.run([*cli, "setpoints"], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 2 and "no schema 'setpoints'; allowed: setpoint," in run.stderr
-    run = subprocess.run(
-        [*cli, "--live", "--flight-volume", "5,5,0.5,10"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert run.returncode == 2 and "--live prints the controller's own" in run.stderr

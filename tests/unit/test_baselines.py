@@ -18,7 +18,7 @@ LEVEL = VehicleState(0.0, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
 AHEAD = Reference((0.1, 0.0, 1.0))  # 10 cm ahead in x, at rest, yaw 0
 
 
-def test_the_registry_finds_the_baselines_from_their_modules():
+def test_the_law_table_names_the_baselines():
     assert law_names() == ("bsmc", "pid", "se3")
     with pytest.raises(ConfigError, match="unknown controller 'lqr'"):
         make_law("lqr", VEHICLE, None)
@@ -77,7 +77,7 @@ def test_each_baseline_tracks_the_helix_offline(name, rms_max, peak_max):
 @pytest.mark.parametrize("name", ["se3", "pid"])
 def test_each_baseline_holds_a_hover_point(name):
     """From rest on the ground, hover at 1 m: within 2 cm after 5 s, level."""
-    from plant.dynamics import Quadrotor
+    from quadctl.model.dynamics import Quadrotor
 
     law = make_law(name, VEHICLE, None)
     plant = Quadrotor(VEHICLE, law.dt)
@@ -89,22 +89,3 @@ def test_each_baseline_holds_a_hover_point(name):
     s = plant.state()
     assert math.dist(s.position, target.position) < 0.02
     assert max(abs(s.attitude[0]), abs(s.attitude[1])) < 0.01
-
-
-@pytest.mark.parametrize(("name", "rms_max"), [("se3", 0.01), ("pid", 0.04)])
-def test_each_baseline_flies_over_mavlink(tmp_path, name, rms_max):
-    """`up --controller NAME` (lockstep, plant and controller as processes): the helix's
-    first 12 s flown as offline (se3 4.2 mm, pid 15.7 mm worst-axis RMS after 10 s)."""
-    import json
-    import subprocess
-
-    from sitl_harness import CLI
-
-    done = subprocess.run(
-        [*CLI, "up", "--controller", name, "--duration", "12", "--gcs", "none", "--json",
-         "--out", str(tmp_path)], capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stderr[-2000:]
-    m = json.loads(done.stdout)
-    assert max(m["rms_error_m"]) < rms_max and m["settle_time_s"] < 1.5
-    assert f"law {name}" in done.stderr  # the controller says which law flies

@@ -28,7 +28,7 @@ from sitl_harness import (
 )
 
 from plant.daemon import RESEND_S
-from quadctl.offline.metrics import flight_metrics
+from quadctl.metrics import flight_metrics
 from quadctl.params import load_vehicle
 from quadctl.record import TRUTH_FILE, load, with_truth
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 from bridge import mavlink as wire
 from bridge.frames import Home, geodetic_to_enu
-from bridge.gcs import telemetry
-from bridge.schemas import FlightVolume, SchemaError
+from quadctl.commands import FlightVolume, SchemaError
+from quadctl.flight.gcs import telemetry
 from quadctl.flight.mission import MissionItem
 
 m2 = wire.mavlink2

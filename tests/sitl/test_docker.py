@@ -17,7 +17,7 @@ import zenoh
 
 from quadctl.cli.main import build_parser
 
-DOCKER = Path(__file__).resolve().parent.parent / "docker"
+DOCKER = Path(__file__).resolve().parents[2] / "docker"
 
 
 @pytest.fixture(scope="module")

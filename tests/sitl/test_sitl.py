@@ -32,7 +32,7 @@ from sitl_harness import (
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
-from quadctl.offline.metrics import flight_metrics
+from quadctl.metrics import flight_metrics
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 from quadctl.record import TRUTH_FILE, load, with_truth

@@ -5,7 +5,7 @@ commands, missions, parameters, offboard setpoints — and the telemetry a GCS e
 are its parts. Messages in, frames out: the controller daemon moves the bytes.
 """
 
-from bridge.gcs.params import ParamError, ParameterStore
-from bridge.gcs.server import GcsServer
+from quadctl.flight.gcs.params import ParamError, ParameterStore
+from quadctl.flight.gcs.server import GcsServer
 
 __all__ = ["GcsServer", "ParamError", "ParameterStore"]

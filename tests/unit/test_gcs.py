@@ -1,4 +1,4 @@
-"""The ground station's services alone (bridge.gcs): real MAVLink 2 frames, packed by a
+"""The ground station's services alone (quadctl.flight.gcs): real MAVLink 2 frames, packed by a
 pymavlink GCS and parsed back, against a FlightComputer on the ground, no sockets."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import pytest
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
-from bridge.gcs import GcsServer, ParamError, ParameterStore, offboard
-from bridge.gcs.missions import RETRIES, RETRY_S
-from bridge.gcs.params import PARAMETERS, load
 from bridge.schemas import DEFAULT_VOLUME, SchemaError
 from quadctl.flight.computer import FlightComputer
+from quadctl.flight.gcs import GcsServer, ParamError, ParameterStore, offboard
+from quadctl.flight.gcs.missions import RETRIES, RETRY_S
+from quadctl.flight.gcs.params import PARAMETERS, load
 from quadctl.flight.modes import FlightState, Mode
 from quadctl.params import load_gains, load_vehicle
 from quadctl.state import VehicleState
@@ -139,7 +139,7 @@ def test_autopilot_version_on_request_and_message_intervals(link):
 
 
 def test_heartbeat_says_quadrotor_generic_px4_modes_and_armed():
-    from bridge.gcs import telemetry
+    from quadctl.flight.gcs import telemetry
 
     mav = wire.new_mavlink(1, 1)
     (hb,) = wire.new_mavlink(0, 0).parse_buffer(

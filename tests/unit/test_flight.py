@@ -11,8 +11,8 @@ import pytest
 
 from bridge.schemas import SetpointCommand
 from plant.daemon import specific_force
-from plant.dynamics import Quadrotor
 from quadctl.flight.computer import FlightComputer
+from quadctl.model.dynamics import Quadrotor
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 from quadctl.state import VehicleState, rotation
