@@ -1,4 +1,4 @@
-"""The command line: `main` (the parser and `simulate`, `report`), the subcommands
-(`sitl`: plant, controller, up, impair, router, secure; `up`: the flight of `quadctl up`;
-`client`: send, watch; `campaign`: campaign, tune, replays) and the options they share
-(`options`). Imports run one way: main → subcommands → options."""
+"""The command line: `main` (the parser, `simulate`, `report`), one module per subcommand
+(`plant`, `controller`, `up`, `router`, `impair`, `secure`; `client`: send, watch, schema;
+`campaign`: campaign, tune, replays) and the options they share (`daemon_options` for the
+daemons', `options` for all). Imports run one way: main → subcommands → options."""

@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from quadctl.cli import controller, impair, plant, router, secure, up
 from quadctl.cli.campaign import add_campaign_commands, add_replay_options
 from quadctl.cli.client import add_client_parsers
 from quadctl.cli.options import (
@@ -18,7 +19,6 @@ from quadctl.cli.options import (
     load_flight_params,
     progress_printer,
 )
-from quadctl.cli.sitl import add_sitl_commands
 from quadctl.params import GAIN_PRESETS, ConfigError
 
 
@@ -101,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="DIR", help="directory holding record.npy")
     p.set_defaults(func=cmd_report)
 
-    add_sitl_commands(sub)
+    for command in (plant, controller, up, router, impair, secure):
+        command.add_parser(sub)
     add_campaign_commands(sub)
     add_client_parsers(sub)
     return parser

@@ -19,12 +19,42 @@ import threading
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from quadctl.cli.options import UsageError, emit_metrics
-from quadctl.flight_log import FlightFollower
+from quadctl.cli.daemon_options import (
+    GCS_URL,
+    PLANT_PORT,
+    STATE_MESSAGE_CHOICES,
+    TRAJECTORY_CHOICES,
+    add_foxglove,
+    add_ground_station,
+    add_rate,
+    add_realtime,
+    add_signing,
+    add_zenoh,
+    check_on_ground,
+    parameter_store,
+    signing_of,
+    speed_factor,
+    vehicle_name,
+)
+from quadctl.cli.options import (
+    UsageError,
+    add_controller,
+    add_gains,
+    add_scenario,
+    add_substeps,
+    add_vehicle_file,
+    emit_metrics,
+    load_flight_params,
+    positive_float,
+    positive_int,
+)
 from quadctl.processes import spawn
 
-PLANT_PORT = 4560
+if TYPE_CHECKING:
+    from quadctl.flight_log import FlightFollower
+
 START_TIMEOUT_S = 10.0
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
@@ -405,6 +435,8 @@ class _Flight:
         self.controllers: list[subprocess.Popen] = []
         self.plant_summary: list[str] = []
         self.relay: threading.Thread | None = None
+        from quadctl.flight_log import FlightFollower
+
         dirs = [out] if vehicles == 1 else [out / f"uav{i + 1}" for i in range(vehicles)]
         self.followers = [FlightFollower(d, CONTROLLER_RECORD_FILE, truth=True) for d in dirs]
         self.stop_following = threading.Event()
@@ -561,3 +593,130 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     if interrupted:
         return 130
     return 0 if all(s == 0 for s in statuses) else 1
+
+
+def cmd_up(args) -> int:
+    from bridge.zenoh_link import ZenohConfigError, make_config
+
+    speed_factor(args)
+    vehicle_name(args)
+    load_flight_params(args)  # a bad vehicle or gains file: one error line, nothing started
+    _check_secure(args)
+    signing_of(signing_key(args))  # a bad key file: one error line, nothing started
+    try:  # likewise a bad zenoh option
+        make_config(args.zenoh_config, listen=None if args.zenoh_config else args.zenoh_endpoint)
+    except ZenohConfigError as exc:
+        raise UsageError(str(exc)) from None
+    if args.trajectory is None:
+        args.trajectory = "hover" if args.on_ground else "helix"
+    check_on_ground(args)
+    parameter_store(args.params)  # a bad parameters file: one error line, nothing started
+    if args.duration is None and args.trajectory == "helix":
+        args.duration = 30.0
+    if args.lockstep and args.realtime:
+        raise UsageError("--lockstep and --realtime exclude each other")
+    return fly_up(args)
+
+
+def _check_secure(args) -> None:
+    """`up --secure DIR`: a directory `quadctl secure init` wrote, and no other security
+    option beside it."""
+    if not args.secure:
+        return
+    from quadctl.secure import KEY_FILE
+
+    for option in ("zenoh_config", "zenoh_endpoint", "signing_key"):
+        if getattr(args, option):
+            raise UsageError(f"--secure and --{option.replace('_', '-')} exclude each other")
+    for name in (KEY_FILE, "router.json5", "controller.json5", "sender.json5"):
+        if not (Path(args.secure) / name).is_file():
+            raise UsageError(
+                f"--secure {args.secure}: no {name} there (write it with "
+                f"`quadctl secure init {args.secure}`)"
+            )
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "up",
+        help="fly a scenario over MAVLink: plant and controller as processes",
+        description="Start the plant and the controller as separate processes on loopback "
+        "(free ports when the defaults are taken), fly a scenario to the end, print the "
+        "metrics of SPEC §3 and write the record, the tlog and the plots.",
+    )
+    add_scenario(p, "1 no disturbance, 2 white noise, 3 wind gusts")
+    p.add_argument("--seed", type=int, default=0, help="disturbance seed (default 0)")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        metavar="S",
+        help="simulated seconds (default: 30, as in the paper, for the helix; until Ctrl-C "
+        "for hover)",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="a fleet: one plant simulating N vehicles on a 3 m grid (seed + i each), a "
+        "controller per vehicle (zenoh keys quadctl/uav<i+1>/, system id 1 + i), all "
+        "meeting at one zenoh router; records and plots under OUT/uav<i+1>/ (default 1)",
+    )
+    p.add_argument(
+        "--controller-processes",
+        choices=("one", "each"),
+        default="one",
+        help="a fleet's controllers: all in one `controller --vehicles N` process (default: "
+        "it flies more vehicles in real time, see the README), or a process each",
+    )
+    add_gains(p)
+    add_controller(p)
+    add_vehicle_file(p)
+    p.add_argument(
+        "--trajectory",
+        choices=TRAJECTORY_CHOICES,
+        help="what to fly: the paper's helix (default) or hover at the start, taking "
+        "commands from `quadctl send` or a ground station until stopped (the default "
+        "with --on-ground)",
+    )
+    add_rate(p, "500 Hz")
+    add_realtime(p)
+    p.add_argument(
+        "--state-message",
+        choices=STATE_MESSAGE_CHOICES,
+        default="euler",
+        help="euler = HIL_STATE (default), quaternion = HIL_STATE_QUATERNION",
+    )
+    add_substeps(p)
+    p.add_argument(
+        "--gcs",
+        default=GCS_URL,
+        metavar="URL|none",
+        help=f"where the controller sends telemetry (default {GCS_URL})",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write record.npy, flight.tlog, flight.mcap (as it flies) and plots here "
+        "(default runs/<date-time>)",
+    )
+    add_foxglove(p)
+    p.add_argument(
+        "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+    )
+    add_zenoh(p)
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="keep lockstep in an open-ended run (hover without --duration runs in real time)",
+    )
+    add_signing(p)
+    p.add_argument(
+        "--secure",
+        metavar="DIR",
+        help="fly with the setup `quadctl secure init DIR` wrote: MAVLink 2 signing on the "
+        "plant and GCS links, and a zenoh router with TLS, passwords and ACL, which the "
+        "controller joins (send with --zenoh-config DIR/sender.json5)",
+    )
+    add_ground_station(p)
+    p.set_defaults(func=cmd_up)

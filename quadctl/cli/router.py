@@ -1,0 +1,31 @@
+"""`quadctl router`: a zenoh router for fleets and secured setups."""
+
+from __future__ import annotations
+
+
+def cmd_router(args) -> int:
+    from quadctl.zenoh_router import run_router
+
+    return run_router(args.listen, args.zenoh_config)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "router",
+        help="a zenoh router (for setups across containers or hosts)",
+        description="Run a zenoh session in router mode until SIGINT/SIGTERM, so controllers "
+        "and senders on other hosts can meet through it (SPEC §5).",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="zenoh endpoint to listen on, repeatable (default tcp/0.0.0.0:7447, or the config's)",
+    )
+    p.add_argument(
+        "--zenoh-config",
+        metavar="FILE.json5",
+        help="the router's zenoh configuration (TLS, user/password, ACL: the router.json5 "
+        "of `quadctl secure init`); file names in it are relative to it",
+    )
+    p.set_defaults(func=cmd_router)
