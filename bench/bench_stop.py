@@ -87,13 +87,17 @@ def fly(vehicles: int, minutes: float, how: str, out: Path) -> dict:
            "--out", str(out)]  # fmt: skip
     if vehicles > 1:
         cmd += ["--vehicles", str(vehicles)]
-    up = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    out.mkdir(parents=True, exist_ok=True)
+    log = open(out / "up.log", "w")  # noqa: SIM115 — up's stderr, for when it fails
+    up = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True,
                           start_new_session=True)  # fmt: skip
     samples: list[dict] = []
     start = time.monotonic()
     try:
         for minute in range(int(minutes) + 1):
             time.sleep(max(0.0, start + 60.0 * minute + 5.0 - time.monotonic()))
+            if up.poll() is not None:
+                raise SystemExit(f"up ended by itself (status {up.returncode}): see {log.name}")
             procs = descendants(up.pid) | {up.pid}
             samples.append({f"{role(p)}[{p}]": rss_mb(p) for p in sorted(procs)})
             shown = ", ".join(f"{k} {v:.0f} MB" for k, v in samples[-1].items() if v)
@@ -111,6 +115,7 @@ def fly(vehicles: int, minutes: float, how: str, out: Path) -> dict:
     finally:
         if up.poll() is None:
             os.killpg(up.pid, signal.SIGKILL)
+        log.close()
     dirs = [out] if vehicles == 1 else [out / f"uav{i + 1}" for i in range(vehicles)]
     first, last = samples[1] if len(samples) > 1 else samples[0], samples[-1]
     growth = {k: round(last[k] - first[k], 1) for k in last if k in first and last[k] and first[k]}
