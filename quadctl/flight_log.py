@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -45,6 +46,7 @@ from foxglove.messages import (
 )
 
 from bridge.frames import euler_to_quaternion
+from quadctl.metrics import MetricsStream
 from quadctl.processes import die_with_parent
 from quadctl.record import (
     META_SUFFIX,
@@ -272,7 +274,7 @@ class LiveChannels:
         )  # fmt: skip
 
 
-FOLLOW_S = 0.25  # a follower reads the new blocks this often
+FOLLOW_S = 1.0  # a follower reads the new blocks, and closes an MCAP chunk, this often
 
 
 class FlightFollower:
@@ -292,6 +294,7 @@ class FlightFollower:
         self._merge = TruthMerge()
         self._record: ColumnFile | None = None  # with truth: the merged record.npy
         self._mcap: McapStream | None = None
+        self.metrics = MetricsStream()  # of the rows logged (the truth's, with truth)
 
     def poll(self) -> int:
         """Log what the records gained since the last poll; the steps logged."""
@@ -309,19 +312,22 @@ class FlightFollower:
             return 0
         if self._mcap is None:
             self._mcap = McapStream(self.directory, estimate=seen is not None)
-        self._mcap.log(columns_of(rows), None if seen is None else columns_of(seen))
+        block = columns_of(rows)
+        self._mcap.log(block, None if seen is None else columns_of(seen))
+        self.metrics.add(block)
         return len(rows)
 
     def finish(self) -> Path | None:
         """The last blocks logged and the merged record closed (its path; with truth), once
         the daemons have stopped."""
         self.poll()
+        meta = self._source.with_suffix(META_SUFFIX)
+        run = json.loads(meta.read_text()) if meta.is_file() else {}
+        self.metrics.dt = run.get("dt")
         if self._record is None:
             return None
         self._record.close()
-        meta = self._source.with_suffix(META_SUFFIX)
-        if meta.is_file():
-            write_meta(self._record.path, json.loads(meta.read_text()))
+        write_meta(self._record.path, run)
         return self._record.path
 
     def close(self, metrics: dict | None = None) -> Path | None:
@@ -356,6 +362,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("record", nargs="?", default=RECORD_FILE)
     args = p.parse_args(argv)
     die_with_parent()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # it ends when its parent closes stdin
+        signal.signal(sig, signal.SIG_IGN)
     follower, stop, metrics = FlightFollower(args.dir, args.record), threading.Event(), {}
     thread = follower.follow(stop)
     for line in sys.stdin:

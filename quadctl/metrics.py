@@ -1,4 +1,4 @@
-"""The metrics of SPEC §3, computed from a flight record."""
+"""The metrics of SPEC §3, computed from a flight record, whole or block by block."""
 
 from __future__ import annotations
 
@@ -26,43 +26,96 @@ def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
       before t = 10 s, as a fraction of the initial z error (0.05 = 5 %); 0 if it never crosses.
     - rms_error_m, peak_error_m: per axis [x, y, z] over t ≥ 10 s (None if shorter).
     - peak_motor_speed: rad/s; motor_saturation_s: time with any motor at a limit.
+
+    The record may come in blocks (`MetricsStream`): this is one block, the whole flight.
     """
-    t = rec["t"]
-    err = rec["position_d"] - rec["position"]
-    norm = np.linalg.norm(err, axis=1)
-    threshold = SETTLE_FRACTION * norm[0]
-    outside = np.nonzero(norm >= threshold)[0]
-    if len(outside) == 0:
-        settle = 0.0
-    elif outside[-1] == len(t) - 1:
-        settle = None
-    else:
-        settle = float(t[outside[-1] + 1])
+    stream = MetricsStream(dt)
+    stream.add(rec)
+    return stream.result()
 
-    steady = t >= STEADY_STATE_FROM_S - 1e-9
-    ez = err[:, 2]
-    overshoot = 0.0
-    if ez[0] != 0.0:
-        signed = ez / ez[0]  # 1 at start, ≤ 0 once z has passed z^d
-        crossed = np.nonzero(signed <= 0.0)[0]
-        if len(crossed):
-            window = signed[crossed[0] : max(crossed[0] + 1, int(np.sum(~steady)))]
-            overshoot = float(max(0.0, -window.min()))
 
-    if steady.any():
-        e = err[steady]
-        rms = np.sqrt(np.mean(e * e, axis=0)).tolist()
-        peak = np.abs(e).max(axis=0).tolist()
-    else:
-        rms = peak = None
-    return {
-        "settle_time_s": settle,
-        "overshoot_z": overshoot,
-        "rms_error_m": rms,
-        "peak_error_m": peak,
-        "peak_motor_speed": float(rec["omega"].max()),
-        "motor_saturation_s": float(rec["saturated"].sum() * dt),
-    }
+class MetricsStream:
+    """`flight_metrics` of a record that arrives block by block (a daemon's, as it flies):
+    `add(block)` per block of rows in time order, `result()` at any moment — the metrics of
+    the flight so far at the cost of the last block, however long the flight."""
+
+    def __init__(self, dt: float | None = None) -> None:
+        self.dt = dt  # the control period (s): needed by the result
+        self.rows = 0
+        self._threshold: float | None = None  # 10 % of the first error norm
+        self._ez0: float | None = None  # the first z error
+        self._last_outside: int | None = None  # the last row outside the settle threshold
+        self._settle: float | None = 0.0  # t of the row after it (None: not known yet)
+        self._crossed: int | None = None  # the row where z first reached z^d
+        self._overshoot = 0.0
+        self._sq = np.zeros(3)  # Σ e² over t ≥ 10 s
+        self._peak = np.zeros(3)
+        self._steady = 0
+        self._omega_max = -np.inf
+        self._saturated = 0
+
+    def add(self, rec: dict[str, np.ndarray]) -> None:
+        t = rec["t"]
+        if not len(t):
+            return
+        err = rec["position_d"] - rec["position"]
+        norm = np.linalg.norm(err, axis=1)
+        if self._threshold is None:
+            self._threshold, self._ez0 = SETTLE_FRACTION * norm[0], float(err[0, 2])
+        self._settling(t, norm)
+        unsteady = t < STEADY_STATE_FROM_S - 1e-9
+        self._overshooting(err[:, 2], unsteady)
+        steady = err[~unsteady]
+        if len(steady):
+            self._sq += np.sum(steady * steady, axis=0)
+            self._peak = np.maximum(self._peak, np.abs(steady).max(axis=0))
+            self._steady += len(steady)
+        self._omega_max = max(self._omega_max, float(rec["omega"].max()))
+        self._saturated += int(rec["saturated"].sum())
+        self.rows += len(t)
+
+    def _settling(self, t: np.ndarray, norm: np.ndarray) -> None:
+        """The settle time: the time of the row after the last one outside the threshold."""
+        if self._settle is None:  # the previous block ended outside: this block's first row
+            self._settle = float(t[0])
+        outside = np.nonzero(norm >= self._threshold)[0]
+        if len(outside):
+            k = int(outside[-1])
+            self._last_outside = self.rows + k
+            self._settle = float(t[k + 1]) if k + 1 < len(t) else None
+
+    def _overshooting(self, ez: np.ndarray, unsteady: np.ndarray) -> None:
+        """The largest excursion past z^d from the first crossing until t = 10 s (the
+        crossing row itself counts even if later)."""
+        if self._ez0 == 0.0:
+            return
+        signed = ez / self._ez0  # 1 at start, ≤ 0 once z has passed z^d
+        start = 0
+        if self._crossed is None:
+            crossed = np.nonzero(signed <= 0.0)[0]
+            if not len(crossed):
+                return
+            start = int(crossed[0])
+            self._crossed = self.rows + start
+            self._overshoot = max(self._overshoot, -float(signed[start]))
+        window = signed[start:][unsteady[start:]]
+        if len(window):
+            self._overshoot = max(self._overshoot, -float(window.min()))
+
+    def result(self) -> dict:
+        if self._steady:
+            rms = np.sqrt(self._sq / self._steady).tolist()
+            peak = self._peak.tolist()
+        else:
+            rms = peak = None
+        return {
+            "settle_time_s": self._settle if self.rows else None,
+            "overshoot_z": self._overshoot,
+            "rms_error_m": rms,
+            "peak_error_m": peak,
+            "peak_motor_speed": self._omega_max if self.rows else None,
+            "motor_saturation_s": float(self._saturated * self.dt),
+        }
 
 
 def _fmt(value, unit: str = "", digits: int = 3) -> str:

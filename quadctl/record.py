@@ -19,6 +19,7 @@ import struct
 import threading
 import time
 from array import array
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -106,20 +107,23 @@ class ColumnFile:
 
 
 class _Table:
-    """Rows of named columns: in memory (offline runs, saved at the end with `save`), or
-    streamed to a file (`stream_to`, the daemons), keeping only the block not yet written."""
+    """Rows of named columns: all in memory (`keep`: offline runs, saved at the end with
+    `save`), or handed on block by block (the daemons: to a file with `stream_to`, and to
+    `on_block`), keeping only the block not yet handed on."""
 
     columns: dict[str, int]
     file_name: str
 
-    def __init__(self) -> None:
+    def __init__(self, keep: bool = True, on_block: Callable[[np.ndarray], None] | None = None):
         self._width = sum(self.columns.values())
         self.dtype = row_dtype(self.columns)
         self._data = array("d")
+        self._keep = keep  # all rows in memory (offline); else blocks go to the file, if any
+        self._on_block = on_block  # called with each block (a structured array) as it goes
         self._file: ColumnFile | None = None
-        self._written = 0  # rows handed to the file
+        self._written = 0  # rows handed on in blocks
         self._closed = False
-        self._flush_at = 0.0
+        self._flush_at = time.monotonic() + FLUSH_S
 
     def __len__(self) -> int:
         return self._written + len(self._data) // self._width
@@ -128,38 +132,42 @@ class _Table:
         """Write the rows to DIRECTORY/NAME (default `file_name`) as they come, the
         settings `meta` to its JSON sidecar."""
         path = Path(directory) / (name or self.file_name)
+        self._keep = False
         self._file = ColumnFile(path, self.dtype)
         write_meta(path, meta)
-        self._flush_at = time.monotonic() + FLUSH_S
         return path
 
     def _add(self, row: tuple) -> None:
         data = self._data
         data.extend(row)
-        if self._file is not None and (
+        if not self._keep and (
             len(data) >= FLUSH_ROWS * self._width or time.monotonic() >= self._flush_at
         ):
             self.flush()
 
     def flush(self) -> None:
-        """Hand the rows gathered so far to the writer thread."""
-        if self._file is None or self._closed:
+        """Hand the rows gathered so far on: to the writer thread, to `on_block`."""
+        if self._keep or self._closed:
             return
         self._flush_at = time.monotonic() + FLUSH_S
         if self._data:
+            block = self._data.tobytes()
             self._written += len(self._data) // self._width
-            self._file.write(self._data.tobytes())
             self._data = array("d")
+            if self._file is not None:
+                self._file.write(block)
+            if self._on_block is not None:
+                self._on_block(np.frombuffer(block, dtype=self.dtype))
 
     def close(self) -> Path | None:
-        """The streamed file complete on disk (its path), or None if not streamed."""
-        if self._file is None:
-            return None
+        """The last block handed on, the streamed file complete on disk (its path; None
+        if not streamed)."""
         if not self._closed:
             self.flush()
-            self._file.close()
-            self._closed = True
-        return self._file.path
+            self._closed = not self._keep
+            if self._file is not None:
+                self._file.close()
+        return None if self._file is None else self._file.path
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The columns: a streamed record's read back from its file (close it first)."""
@@ -212,8 +220,8 @@ class TruthRecorder(_Table):
     columns = TRUTH_COLUMNS
     file_name = TRUTH_FILE
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, keep: bool = True) -> None:
+        super().__init__(keep)
         self._last_t: float | None = None
 
     def append(self, state: VehicleState) -> None:
@@ -246,9 +254,9 @@ def columns_of(table: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-def read_rows(path: Path, start: int = 0) -> np.ndarray:
+def read_rows(path: Path, start: int = 0, step: int = 1) -> np.ndarray:
     """The rows of a record file from row `start` up to its header's count (a streamed
-    file's blocks written so far); empty if the file is not there yet."""
+    file's blocks written so far), every `step`-th; empty if the file is not there yet."""
     try:
         f = open(path, "rb")  # noqa: SIM115
     except FileNotFoundError:
@@ -262,6 +270,9 @@ def read_rows(path: Path, start: int = 0) -> np.ndarray:
         rows = fields["shape"][0] - start
         if rows <= 0:
             return np.zeros(0, dtype)
+        if step > 1:  # only the pages of the rows taken are read
+            table = np.memmap(f, dtype, "r", HEADER_BYTES + start * dtype.itemsize, (rows,))
+            return np.array(table[::step])
         f.seek(HEADER_BYTES + start * dtype.itemsize)
         return np.frombuffer(f.read(rows * dtype.itemsize), dtype=dtype)
 
@@ -281,19 +292,29 @@ def with_truth(rec: dict[str, np.ndarray], truth: dict[str, np.ndarray]) -> dict
     return merged
 
 
-def load(path: Path | str) -> dict:
+def load(path: Path | str, at_most: int | None = None) -> dict:
     """Columns of a record (a directory's record.npy, or the file named); `meta_*`
-    entries hold the run's settings (from its sidecar)."""
+    entries hold the run's settings (from its sidecar). `at_most`: every k-th row, so that
+    no more than that many are read (plots of a long flight)."""
     path = Path(path)
     if path.is_dir():
         path = path / RECORD_FILE
     if not path.is_file():
         raise FileNotFoundError(f"no record at {path}")
-    out: dict = columns_of(read_rows(path))
+    step = 1
+    if at_most is not None:
+        step = max(1, -(-rows_in(path) // at_most))
+    out: dict = columns_of(read_rows(path, step=step))
     sidecar = path.with_suffix(META_SUFFIX)
     if sidecar.is_file():
         out.update({f"meta_{k}": v for k, v in json.loads(sidecar.read_text()).items()})
     return out
+
+
+def rows_in(path: Path) -> int:
+    """The rows a record file holds (its header's count)."""
+    with open(path, "rb") as f:
+        return ast.literal_eval(f.read(HEADER_BYTES)[10:].decode("latin1"))["shape"][0]
 
 
 class Tail:

@@ -59,6 +59,10 @@ class Listener:
         return self.messages
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -74,7 +78,7 @@ def free_tcp_port() -> int:
 class Daemon:
     """A quadctl subprocess whose stderr is collected line by line in the background."""
 
-    def __init__(self, *args: str, stdout=subprocess.PIPE):
+    def __init__(self, *args: str, stdout=subprocess.PIPE, sigint_ignored: bool = False):
         self.args = args
         self.proc = subprocess.Popen(
             [*CLI, *args],
@@ -83,6 +87,8 @@ class Daemon:
             stderr=subprocess.PIPE,
             text=True,
             start_new_session=True,  # its own process group: `close` reaches its children
+            # as a shell script's background job starts it: SIGINT ignored
+            preexec_fn=_ignore_sigint if sigint_ignored else None,
         )
         STARTED.append(self)
         self.lines: list[str] = []

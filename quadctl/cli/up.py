@@ -274,18 +274,15 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
 
 def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None) -> dict | None:
     """Metrics of what the vehicle did, once its daemons have stopped: the follower's last
-    blocks (the controller's record with the plant's true states, as the run's record.npy;
-    the controller's own stays controller_record.npy), the metrics of that record, then
-    flight.mcap closed with them. The controller's metrics when the plant wrote no truth."""
-    from quadctl.metrics import flight_metrics
-    from quadctl.record import load
-
-    record = follower.finish()
-    merged = load(record) if record is not None else None
-    if merged is None or len(merged["t"]) < 2 or controller_metrics is None:
+    blocks (the controller's record with the plant's true states, the run's record.npy;
+    the controller's own stays controller_record.npy) and the metrics of those rows, kept
+    as they streamed; then flight.mcap closed with them. The controller's metrics when the
+    plant wrote no truth."""
+    follower.finish()
+    if follower.metrics.rows < 2 or controller_metrics is None:
         follower.close(controller_metrics)
         return controller_metrics
-    metrics = flight_metrics(merged, float(merged["meta_dt"]))
+    metrics = follower.metrics.result()
     for key in ("wall_time_s", "realtime_factor"):
         metrics[key] = controller_metrics.get(key)
     follower.close(metrics)
@@ -536,6 +533,9 @@ def fly_up(args) -> int:
     flight = _Flight(out, args.vehicles)
     interrupted = False
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    # Ctrl-C stops the flight even where SIGINT came ignored (a job started in the
+    # background by a shell script inherits SIGINT ignored, and Python keeps it so)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         _start(args, flight, plant_cmd, controller_cmds, router)
         _watch(flight)
@@ -543,7 +543,6 @@ def fly_up(args) -> int:
         interrupted = True
         print("up: interrupted, stopping the plant and the controller", file=sys.stderr)
     finally:
-        previous_int = signal.getsignal(signal.SIGINT)
         stopped = _stop_all(flight)
     try:
         if not stopped:

@@ -12,6 +12,7 @@ import numpy as np
 
 from quadctl.record import load
 
+PLOT_POINTS = 30_000  # a record is drawn from at most this many of its steps
 AXES = ("x", "y", "z")
 ANGLES = ("φ (roll)", "θ (pitch)", "ψ (yaw)")
 
@@ -28,9 +29,10 @@ def _title(rec: dict) -> str:
 
 
 def draw_report(directory: Path | str) -> list[Path]:
-    """Write path3d.png, position.png, attitude.png and inputs.png next to the record."""
+    """Write path3d.png, position.png, attitude.png and inputs.png next to the record (a
+    long flight's drawn from every k-th step, at most `PLOT_POINTS`)."""
     directory = Path(directory)
-    rec = load(directory)
+    rec = load(directory, at_most=PLOT_POINTS)
     t, p, pd = rec["t"], rec["position"], rec["position_d"]
     title = _title(rec)
     written = []
@@ -153,7 +155,7 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     drawn = 0
     for name in names:
         try:
-            rec = load(directory / name)
+            rec = load(directory / name, at_most=PLOT_POINTS)
         except (OSError, KeyError, ValueError):
             continue  # a vehicle that wrote no record
         drawn += 1

@@ -23,9 +23,10 @@ pytestmark = pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc"
 GONE_S = 10.0  # bounded waits here; how fast a stop is, is bench/bench_stop.py's to say
 
 
-def flying_up(out, *extra: str) -> tuple[Daemon, set[int]]:
+def flying_up(out, *extra: str, **daemon) -> tuple[Daemon, set[int]]:
     """`up` hovering in real time, and the processes it started (once the controller flies)."""
-    up = Daemon("up", "--trajectory", "hover", "--gcs", "none", "--out", str(out), *extra)
+    up = Daemon("up", "--trajectory", "hover", "--gcs", "none", "--out", str(out), *extra,
+                **daemon)  # fmt: skip
     up.wait_line(r"plant: controller at", timeout=30)
     deadline = time.monotonic() + 10
     while len(procs := descendants(up.proc.pid)) < 2 and time.monotonic() < deadline:
@@ -45,10 +46,13 @@ def mcap_contents(path) -> tuple[dict[str, int], dict]:
     return steps, {k: json.loads(v) for k, v in metadata["metrics"].items()}
 
 
-@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM", "SIGTERM to the group"])
+@pytest.mark.parametrize(
+    "how", ["SIGINT", "SIGINT, started with it ignored", "SIGTERM", "SIGTERM to the group"]
+)
 def test_a_stop_by_signal_ends_every_process_with_every_log_written(tmp_path, how):
     out = tmp_path / "run"
-    up, procs = flying_up(out, "--json")
+    up, procs = flying_up(out, "--json", sigint_ignored="ignored" in how)
+    how = how.split(",")[0]
     assert len(procs) >= 2  # the plant and the controller
     if how == "SIGTERM to the group":
         os.killpg(up.proc.pid, signal.SIGTERM)  # what timeout(1), systemd, docker stop do
