@@ -1,12 +1,14 @@
 """`quadctl controller`: the control law of SPEC §2 behind MAVLink links (SPEC §4, §7).
 
 The controller starts the exchange with a HEARTBEAT to the plant and answers with
-HIL_ACTUATOR_CONTROLS. The GCS link is served by `quadctl.flight.gcs.GcsServer` (commands,
-missions, parameters, offboard setpoints in; ACKs and telemetry out, at the message
-intervals of simulated time it keeps), polled between the plant's messages; HEARTBEAT (the
-commander's mode and armed flag) and the link's health (SYS_STATUS, NAMED_VALUE_FLOAT) go
-out at 1 Hz of wall-clock time, flight events (a mission item reached) and notices
-(STATUSTEXT) as they happen.
+HIL_ACTUATOR_CONTROLS. This module is the loop; its parts are `PlantIntake`
+(`quadctl.flight.intake`: the plant's datagrams judged, one verdict a message, which the
+loop acts on) and `Outbox` (`quadctl.flight.outbox`: everything sent but the commands). The
+GCS link is served by `quadctl.flight.gcs.GcsServer` (commands, missions, parameters,
+offboard setpoints in; ACKs and telemetry out, at the message intervals of simulated time
+it keeps), polled between the plant's messages; HEARTBEAT (the commander's mode and armed
+flag) and the link's health (SYS_STATUS, NAMED_VALUE_FLOAT) go out at 1 Hz of wall-clock
+time, flight events (a mission item reached) and notices (STATUSTEXT) as they happen.
 
 - Lockstep: every new state is answered at once with the command for its own time
   (time_usec echoed). A repeated state (the plant did not get the answer) is answered
@@ -21,16 +23,17 @@ out at 1 Hz of wall-clock time, flight events (a mission item reached) and notic
 - Late (reordered) and duplicated states are counted and ignored; the link's health
   (states per second, loss, reordering, duplicates, age on arrival) goes to the summary,
   the zenoh state and the GCS. A restarted plant — two states in a row stamped
-  `RESTART_JUMP_US` before the newest, or one earlier stamp sent `RESTART_REPEATS` times
-  in a row (a plant restarted early, resending its first state) — begins a new flight.
+  `intake.RESTART_JUMP_US` before the newest, or one earlier stamp sent
+  `intake.RESTART_REPEATS` times in a row (a plant restarted early, resending its first
+  state) — begins a new flight.
 - No new state for `FAILSAFE_S`: failsafe. Commands stop, it is reported on stderr and
   counted; the heartbeat shows disarmed, MAV_STATE_CRITICAL. When states come back the
   estimate and the control law are re-initialised there and the flight resumes.
 - Bad input (garbage, bad CRC, non-finite values) is counted and ignored, on both links.
 - Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
   threads and flown through the FlightComputer's ReferenceManager; the state is published
-  at `STATE_HZ` of wall-clock time, status events as they happen, and the liveliness token
-  is held while the daemon runs.
+  at `outbox.STATE_HZ` of wall-clock time, status events as they happen, and the
+  liveliness token is held while the daemon runs.
 """
 
 from __future__ import annotations
@@ -38,7 +41,6 @@ from __future__ import annotations
 import collections
 import selectors
 import signal
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,37 +54,28 @@ from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink, FleetWatch
 from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume
-from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor, sample_plan
+from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
-from quadctl.flight.gcs import GcsServer, ParameterStore, telemetry
-from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
+from quadctl.flight.gcs import GcsServer, ParameterStore
+from quadctl.flight.intake import Kind, PlantIntake, Verdict
+from quadctl.flight.link_clock import LinkClock, LinkHealth
+from quadctl.flight.outbox import Outbox
 from quadctl.flight_log import LiveChannels
-from quadctl.metrics import flight_metrics
+from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
-from quadctl.record import Recorder
+from quadctl.record import Recorder, columns_of
 from quadctl.state import ControlOutput, VehicleState
 
 FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
-HEARTBEAT_S = 1.0
-LINK_STATUS_S = 1.0
-DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
-DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most
-DRAIN_READS = 256  # datagrams of the plant link read before the next command, at most
-STATE_HZ = 50.0  # zenoh state publications per wall-clock second
-PLAN_S = 1.0  # the plan is published again this often (wall clock), and on every new one
-RESTART_JUMP_US = 500_000  # two states this much older than the newest: the plant restarted
-RESTART_REPEATS = 3  # or one older stamp this many times in a row
 WAITING_NOTICE_S = 2.0  # no state at all this long after the start: say so, once
 LINGER_S = 0.1  # lockstep: after the last step, until the plant is this long quiet
 LINGER_MAX_S = 2.0  # and no longer
 MAX_HORIZON_S = 0.25  # real time: never predict further than this (plant seconds)
 COMPONENT = wire.mavlink2.MAV_COMP_ID_AUTOPILOT1
-GCS_PORT = 14550
-_OUTSTANDING_SYNCS = 64  # TIMESYNC requests whose answers are still taken
 DEFAULT_ESTIMATOR = EstimatorSettings()
 
 
@@ -121,8 +114,8 @@ class ControllerDaemon:
         record_meta: dict | None = None,
     ):
         self.cfg, self.plant, self.gcs, self.tlog = settings, plant, gcs, tlog
+        self.progress, self.zenoh_session = progress, zenoh_session
         self._record_to, self._record_meta = record_to, record_meta or {}
-        self.tag = tag  # what its lines on stderr begin with
         self.realtime = not settings.lockstep
         self.params = params or ParameterStore()
         self.monitor = (  # with zenoh: the fleet around (fed by a FleetWatch)
@@ -131,69 +124,64 @@ class ControllerDaemon:
             else None
         )
         self.fc = self._new_flight(vehicle, gains)
-        self.zenoh_session = zenoh_session
-        self.zenoh: ControllerLink | None = None
-        self._next_state_pub = 0.0
         self.dt = self.fc.dt
         self.omega_max = vehicle.motors.omega_max
+        self._per_second = max(1, round(gains.control_rate))
         self.ltp = LocalTangentPlane(settings.home)
         self.mav = wire.new_mavlink(settings.system, COMPONENT)
-        self.decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
-        self.station: GcsServer | None = None  # the GCS link's services
+        self.station, self.gcs_decoder = self._gcs_services()
         self.live: LiveChannels | None = None  # --foxglove: the vehicle's live channels
-        if gcs is not None:
-            gcs.timeout = 0.0  # polled: the plant link is the one waited on
-            self.gcs_mav = wire.new_mavlink(settings.system, COMPONENT)
-            self.gcs_decoder = wire.Decoder(
-                wire.new_mavlink(settings.system, COMPONENT), gcs.datagram
-            )
-            self.station = GcsServer(
-                self.gcs_mav, settings.system, self.ltp, settings.volume, self.params
-            )
         self.recorder = self._new_recorder()
-        self.progress = progress
         self.clock = LinkClock(self.dt, settings.speed_factor)
         self.health = LinkHealth(self.dt)
-        self._dt_us = wire.sim_time_usec(self.dt)
-        self._rate_warned = False
-        self._per_second = max(1, round(gains.control_rate))
+        self.outbox = Outbox(
+            tag, self.mav, plant, gcs, tlog, self.station, self.monitor, self.health, self.clock,
+            self.realtime,
+        )  # fmt: skip
+        decoder = wire.Decoder(wire.new_mavlink(settings.system, COMPONENT), plant.datagram)
+        self.intake = PlantIntake(
+            decoder, self.ltp, self.clock, self.health, self, self.outbox.say, self.realtime
+        )
+        self._init_loop_state()
+
+    def _init_loop_state(self) -> None:
+        """The loop's own state, before the first datagram: flags, counters, timers."""
         self.stop_requested = False  # a signal: stop now
         self.finished = False  # the flight has flown its duration
         self.failsafe = False
         self.steps = 0
-        self.invalid = 0  # states with non-finite or impossible values
         self.failsafes = 0
-        self.restarts = 0
-        self.ignored = 0
         self.beyond_horizon = 0  # real-time ticks with a state too old to predict from
         self.horizons: collections.deque[float] = collections.deque(maxlen=30_000)
-        self._old: tuple[int, int] = (-1, 0)  # (stamp, count) of old states in a row
-        self._answered_us = -1  # lockstep: the state the cached command answers
-        self._last_frame = b""
-        self._last_state_wall = 0.0
+        self.last_state_wall = 0.0  # wall time of the last state flown or answered again
         self._last_state = 0.0  # wall time of the last valid state, repeats included
+        self._last_frame = b""  # the last command sent (a repeated state gets it again)
         self._finished_at: float | None = None
         self._first_wall: float | None = None
         self._t_first: float | None = None  # the flight's first state time
-        self._next_heartbeat = 0.0
-        self._next_link_status = 0.0
         self._next_gcs_poll = 0.0
-        self._next_plan_pub = 0.0
-        self._link_degraded = False
         self._next_timesync = 0.0
-        self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
-        self._speed = SpeedMeter()
         self._next_tick: float | None = None  # real time: when the next command leaves
         self.due = 0.0  # wall time: call service() again by then
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
-        self._to_state = {
-            wire.HIL_STATE: wire.state_from_hil_state,
-            wire.HIL_STATE_QUATERNION: wire.state_from_hil_state_quaternion,
-        }
+
+    def _gcs_services(self) -> tuple[GcsServer | None, wire.Decoder | None]:
+        """The GCS link's services and decoder (None, None without a GCS link); the link is
+        polled: the plant link is the one waited on."""
+        gcs, cfg = self.gcs, self.cfg
+        if gcs is None:
+            return None, None
+        gcs.timeout = 0.0
+        station = GcsServer(
+            wire.new_mavlink(cfg.system, COMPONENT), cfg.system, self.ltp, cfg.volume, self.params
+        )
+        return station, wire.Decoder(wire.new_mavlink(cfg.system, COMPONENT), gcs.datagram)
 
     def _new_recorder(self) -> Recorder:
-        """The flight's record, streamed to `record_to` (if given) as it flies."""
-        recorder = Recorder()
+        """The flight's record, streamed to `record_to` (if given) as it flies, its metrics
+        kept block by block; no row stays in memory beyond its block."""
+        self._metrics = MetricsStream(self.dt)
+        recorder = Recorder(keep=False, on_block=self._add_block)
         if self._record_to is not None:
             target = self._record_to
             recorder.stream_to(target.parent, target.name, **self._record_meta, dt=self.dt)
@@ -211,6 +199,36 @@ class ControllerDaemon:
         return fc
 
     @property
+    def tag(self) -> str:
+        """What its lines on stderr begin with."""
+        return self.outbox.tag
+
+    @property
+    def zenoh(self) -> ControllerLink | None:
+        """The vehicle's zenoh keys, once declared (`start`)."""
+        return self.outbox.zenoh
+
+    @property
+    def started(self) -> bool:
+        """A state has been flown (the flight computer started)."""
+        return self.fc.started
+
+    @property
+    def invalid(self) -> int:
+        """States with non-finite or impossible values."""
+        return self.intake.invalid
+
+    @property
+    def ignored(self) -> int:
+        """Plant messages neither a state nor an answer to our TIMESYNC."""
+        return self.intake.ignored
+
+    @property
+    def restarts(self) -> int:
+        """Plant restarts seen, each the start of a new flight."""
+        return self.intake.restarts
+
+    @property
     def flown(self) -> float:
         """Simulated seconds flown: from the first state to the last command's period end."""
         return 0.0 if self.fc.t is None else self.fc.t - self._t_first + self.dt
@@ -222,176 +240,50 @@ class ControllerDaemon:
             return
         self.fc.submit(kind, cmd, done)
 
-    def _publish(self, state: VehicleState, out: ControlOutput, now: float) -> None:
-        link = self.zenoh
-        if now < self._next_state_pub:
-            return
-        self._next_state_pub = now + 1.0 / STATE_HZ
-        ref = self.fc.reference
-        p, pd = state.position, ref.position
-        monitor = self.monitor
-        link.publish_state(
-            schemas.encode_state(
-                state.t,
-                p,
-                state.velocity,
-                state.attitude,
-                pd,
-                (pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]),
-                self.fc.mode,
-                out.omega,
-                self.link_health(),
-                monitor.nearest(p),
-                self.fc.law.sliding(out) if self.fc.law_running else None,
-            )
-        )
-        for other, distance in monitor.crossings(p):
-            text = f"within {distance:.2f} m of {other} (separation {monitor.threshold:g} m)"
-            print(f"{self.tag}: separation: {text}", file=sys.stderr, flush=True)
-            link.publish_status(Event.SEPARATION, vehicle=other, distance_m=round(distance, 3))
-        if now >= self._next_plan_pub and self.fc.references is not None:
-            self._publish_plan(now)
-
-    def _publish_plan(self, now: float) -> None:
-        """The reference from now on, sampled, for the fleet's separation check; again
-        every `PLAN_S` (a vehicle that joins later hears it too)."""
-        self._next_plan_pub = now + PLAN_S
-        fc = self.fc
-        self.zenoh.publish_plan(sample_plan(fc.references.active, fc.t))
-
-    def link_health(self) -> dict:
-        """The plant link now: the last second's states, loss, reordering, duplicates and
-        ages, and in real time the prediction horizon and the clock's delays."""
-        out = self.health.snapshot()
-        if self.realtime and self.clock.ready:
-            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
-            out["horizon_ms"] = round(self.fc.horizon() * 1e3, 2)  # simulated
-        return out
-
     # --- messages -----------------------------------------------------------------------------
 
     def _handle(self, data: bytes, now: float) -> None:
-        for kind, value, frame in self.decoder.feed(data):
-            convert = self._to_state.get(kind)
-            if convert is not None:
-                self._on_state(value, convert, frame, now)
-            elif kind is wire.TIMESYNC:
-                self._on_timesync(value, now)
-            else:
-                self.ignored += 1  # heartbeats of the plant among them
+        """A datagram of the plant link: its states acted on as the intake judges them."""
+        for verdict in self.intake.feed(data, now):
+            if verdict.state is not None:
+                self._on_state(verdict, now)
 
-    def _on_timesync(self, m, now: float) -> None:
-        """An answer to one of our requests (matched by its echo) feeds the clock."""
-        if m.tc1 != 0 and m.ts1 in self._syncs:
-            self._syncs.remove(m.ts1)
-            self.clock.on_timesync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
-            if self._speed is not None:
-                speed = self._speed.add_sync(m.ts1 * 1e-9, m.tc1 * 1e-9, now)
-                newest = self.health.newest_us
-                if newest is not None:  # restarted the estimates from the newest state
-                    self._adopt_speed(speed, newest * 1e-6, self._last_state_wall)
-        else:
-            self.ignored += 1
-
-    def _on_state(self, v: tuple, convert, frame: bytes, now: float) -> None:
-        t_us = v[0]
-        if not wire.state_values_finite(v):
-            self.invalid += 1
-            return
-        try:
-            state: VehicleState = convert(v, self.ltp)
-        except (ValueError, ZeroDivisionError, OverflowError):  # e.g. a zero quaternion
-            self.invalid += 1
-            return
+    def _on_state(self, verdict: Verdict, now: float) -> None:
+        """A valid state: its sender kept as the plant (a UDP server's peer), then a new
+        flight begun, the state flown, or the answer to it sent again."""
         self._last_state = now
-        if self.plant.is_server and self.plant.last_address != self.plant.peer:
-            self.plant.reply_to(self.plant.last_address)
-        newest = self.health.newest_us
-        if (self._old[1] or (newest is not None and t_us < newest)) and self._restarted(t_us):
-            self._restart(state)
-            newest = None
-        kind = self.health.on_state(t_us, now)
-        if kind != "new":
-            if kind == "duplicate" and t_us == self._answered_us and self._next_tick is None:
-                # Lockstep, or a real-time plant whose clock waits for its first command:
-                # it did not get our answer.
-                self._last_state_wall = now
-                self.plant.send(self._last_frame)
-            return
-        if self.finished:
-            return  # nothing new is flown after the duration
-        if newest is not None and (t_us - newest) % self._dt_us:
-            self._warn_spacing(t_us - newest)
-        fresh = not self.fc.started
-        if fresh:
+        plant = self.plant
+        if plant.is_server and plant.last_address != plant.peer:
+            plant.reply_to(plant.last_address)
+        kind = verdict.kind
+        if kind is Kind.NEW:
+            self._fly(verdict, now)
+        elif kind is Kind.RESTARTED:
+            self._restart(verdict.state)
+            if not self.finished:  # nothing new is flown after the duration
+                self._fly(verdict, now)
+        elif kind is Kind.REPEAT_OF_ANSWERED and self._next_tick is None:
+            # Lockstep, or a real-time plant whose clock waits for its first command:
+            # it did not get our answer.
+            self.last_state_wall = now
+            plant.send(self._last_frame)
+
+    def _fly(self, verdict: Verdict, now: float) -> None:
+        """A new state: measured, then answered at once (lockstep, and real time until the
+        clock is ready: the command for the state's own time, its stamp echoed), or from
+        now on by the ticks."""
+        state, fc = verdict.state, self.fc
+        if not fc.started:
             self._first_wall, self._t_first = now, state.t
-        if self.realtime and not fresh:
-            self.clock.on_state(state.t, now)
-            if self.clock.ready:
-                self.health.add_age(max(0.0, self.clock.age(state.t, now)))
-            if self._speed is not None:
-                self._check_speed(state.t, now)
         if self.failsafe:
             self._leave_failsafe(state, now)
-        self._last_state_wall = now
-        self.fc.measure(state, wire.specific_force_from(v))
-        if self.fc.notices:
-            self._say_notices()
+        self.last_state_wall = now
+        fc.measure(state, verdict.specific_force)
+        self.outbox.notices(fc)
         if self.cfg.lockstep or not self.clock.ready:
-            self._answer(state.t, t_us, frame, now)
+            self._send(state.t, verdict.t_us, verdict.frame, now)
         elif self._next_tick is None:
             self._next_tick = now  # the clock is ready: ticking from now on
-
-    def _restarted(self, t_us: int) -> bool:
-        """A restarted plant: two states in a row from far before the newest (one alone may
-        be a datagram held up on the link), or one earlier stamp again and again."""
-        newest = self.health.newest_us
-        if not self.fc.started or newest is None or t_us >= newest:
-            self._old = (-1, 0)
-            return False
-        stamp, count = self._old
-        far = t_us < newest - RESTART_JUMP_US
-        count = count + 1 if far or t_us == stamp else 1
-        self._old = (t_us, count)
-        return (far and count >= 2) or count >= RESTART_REPEATS
-
-    def _check_speed(self, t: float, now: float) -> None:
-        self._adopt_speed(self._speed.add(t, now), t, now)
-
-    def _adopt_speed(self, speed: float | None, t: float, now: float) -> None:
-        """Once, half a second into a real-time flight (`SpeedMeter`): does the plant run
-        at the --speed-factor given? If not, say so and fly at its speed (the clock's
-        estimates start again from the state stamped t, read at `now`)."""
-        if speed is None:
-            return
-        self._speed = None
-        expected = self.cfg.speed_factor
-        if abs(speed - expected) > 0.05 * expected:
-            adopted = float(f"{speed:.3g}")
-            print(
-                f"{self.tag}: warning: the plant runs at {adopted:g} simulated seconds per "
-                f"second, not --speed-factor {expected:g}; flying at its speed from now on "
-                f"(give both the same --speed-factor: until now every prediction was off)",
-                file=sys.stderr,
-                flush=True,
-            )
-            self.clock.adopt_speed(adopted, t, now)
-
-    def _warn_spacing(self, gap: int) -> None:
-        if not self._rate_warned:
-            self._rate_warned = True
-            print(
-                f"{self.tag}: warning: states are {gap / 1000:g} ms of simulated time apart, "
-                f"the control period is {self._dt_us / 1000:g} ms: --rate must equal the "
-                "plant's",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    def _answer(self, t: float, t_us: int, received: bytes, now: float) -> None:
-        """Lockstep, and real time until the clock is ready: the command for the state's
-        own time, echoing its stamp."""
-        self._send(t, t_us, received, now)
 
     def _tick(self, now: float) -> None:
         """Real time: the command for the period it will act in, predicted to it."""
@@ -417,70 +309,42 @@ class ControllerDaemon:
             self.mav, t_us, out.omega, self.omega_max, fc.commander.armed, self.cfg.lockstep
         )
         sent = self.plant.send(command)
-        self._answered_us, self._last_frame = t_us, command
+        self.intake.answered_us, self._last_frame = t_us, command
         self._after_step(received, out, sent, now)
 
     def _after_step(
         self, received: bytes | None, out: ControlOutput, sent: bytes, now: float
     ) -> None:
-        state = self.fc.seen
-        tlog = self.tlog
+        """The step's tlog, record, GCS telemetry, events and notices; the progress and the
+        flight's end; the zenoh state and the live view."""
+        fc, outbox, tlog = self.fc, self.outbox, self.tlog
+        state = fc.seen
         if tlog is not None:
             if received is not None:
                 tlog.write(received)
             tlog.write(sent)
-        self.recorder.append(state, self.fc.reference, out)  # type: ignore[arg-type]
+        self.recorder.append(state, fc.reference, out)  # type: ignore[arg-type]
         self.steps += 1
-        k = self.steps
-        fc = self.fc
-        station = self.station
-        if station is not None and state.t >= station.next_due:
-            self._to_gcs(station.tick(fc, state.t, state))
-        if fc.events:
-            self._take_events()
-        if fc.notices:
-            self._say_notices()
-        flown = self.flown
+        outbox.telemetry(fc, state)
+        outbox.events(fc)
+        outbox.notices(fc)
+        k, flown = self.steps, self.flown
         duration = self.cfg.duration
         if self.progress is not None and duration is not None and k % self._per_second == 0:
             self.progress(min(flown, duration), duration)
         if duration is not None and flown >= duration - 0.5 * self.dt:
             self.finished = True
-        if self.zenoh is not None:
-            self._publish(state, out, now)
+        outbox.publish_state(fc, state, out, now)
         live = self.live
         if live is not None and live.due(now):
-            live.publish(now, state, self.fc.reference, out)
-
-    def _take_events(self) -> None:
-        """The flight's events (a command switched in, a trajectory finished, a mission
-        item reached) to zenoh as status events and to the GCS."""
-        events, station, link = self.fc.events, self.station, self.zenoh
-        while events:
-            event = events.popleft()
-            if station is not None:
-                self._to_gcs(station.on_event(self.fc, event))
-            if link is not None:
-                if event["event"] == Event.ACCEPTED:
-                    self._next_plan_pub = 0.0  # a new plan: tell the fleet at once
-                link.publish_status(event.pop("event"), **event)
-
-    def _say_notices(self) -> None:
-        notices = self.fc.notices
-        while notices:
-            what, text = notices.popleft()
-            print(f"{self.tag}: {what}: {text}", file=sys.stderr, flush=True)
-            if self.station is not None:
-                self._to_gcs(self.station.statustext(f"{what}: {text}"))
-            if self.zenoh is not None:
-                self.zenoh.publish_status(what, reason=text)
+            live.publish(now, state, fc.reference, out)
 
     # --- the ground station -----------------------------------------------------------
 
     def _serve_gcs(self, now: float) -> None:
         """What the GCS sent since the last loop (at most `GCS_READS` datagrams), each
         message answered at once; then an upload's re-requests that are due."""
-        gcs, station = self.gcs, self.station
+        gcs, station, outbox = self.gcs, self.station, self.outbox
         tlog = self.tlog
         for _ in range(GCS_READS):
             data = gcs.recv()
@@ -495,25 +359,18 @@ class ControllerDaemon:
                 if isinstance(msg, tuple):  # a control-loop message: not the GCS's to send
                     station.ignored += 1
                     continue
-                self._to_gcs(station.handle(self.fc, msg, t, now))
-        self._to_gcs(station.missions.poll(now))
-        if self.fc.notices:
-            self._say_notices()
+                outbox.to_gcs(station.handle(self.fc, msg, t, now))
+        outbox.to_gcs(station.missions.poll(now))
+        outbox.notices(self.fc)
 
-    def _to_gcs(self, frames: list[bytes]) -> None:
-        gcs, tlog = self.gcs, self.tlog
-        for frame in frames:
-            sent = gcs.send(frame)
-            if tlog is not None:
-                tlog.write(sent)
+    # --- the flight's breaks ------------------------------------------------------------
 
     def _restart(self, state: VehicleState) -> None:
-        self.restarts += 1
-        print(
-            f"{self.tag}: the plant's time went back to t = {state.t:.3f} s: a new flight "
-            f"(the record of the previous {self.steps} steps is dropped)",
-            file=sys.stderr,
-            flush=True,
+        """The plant restarted (the intake learns its clock and stamps anew): a new flight
+        from `state`, the previous one's record dropped."""
+        self.outbox.say(
+            f"the plant's time went back to t = {state.t:.3f} s: a new flight "
+            f"(the record of the previous {self.steps} steps is dropped)"
         )
         old, self.fc = self.fc, self._new_flight(self.fc.vehicle, self.fc.gains)
         old.close()
@@ -521,30 +378,19 @@ class ControllerDaemon:
         self.recorder.close()
         self.recorder = self._new_recorder()
         self.steps = 0
-        self.clock.reset()
-        self.health.restart()
         self._next_tick = None
-        self._answered_us = -1
-        self._old = (-1, 0)
-        self._syncs.clear()
-        self._speed = SpeedMeter()
 
     def _enter_failsafe(self, now: float) -> None:
         self.failsafe = True
         self.fc.commander.set_failsafe(True)
         self.failsafes += 1
         self._next_tick = None
-        print(
-            f"{self.tag}: failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
-            f"t = {self._newest_t():.3f} s); not commanding",
-            file=sys.stderr,
-            flush=True,
+        self.outbox.say(
+            f"failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
+            f"t = {self._newest_t():.3f} s); not commanding"
         )
-        self._heartbeat(now, force=True)
-        if self.zenoh is not None:
-            self.zenoh.publish_status(
-                Event.FAILSAFE, reason="no state from the plant", t=self._newest_t()
-            )
+        self.outbox.heartbeat(self.fc, self.failsafe, now, force=True)
+        self.outbox.status(Event.FAILSAFE, reason="no state from the plant", t=self._newest_t())
 
     def _newest_t(self) -> float:
         return (self.health.newest_us or 0) * 1e-6
@@ -553,72 +399,12 @@ class ControllerDaemon:
         self.failsafe = False
         self.fc.commander.set_failsafe(False)
         self.fc.resume(state)
-        print(
-            f"{self.tag}: states are back at t = {state.t:.3f} s after "
-            f"{now - self._last_state_wall:.2f} s; commanding again",
-            file=sys.stderr,
-            flush=True,
+        self.outbox.say(
+            f"states are back at t = {state.t:.3f} s after "
+            f"{now - self.last_state_wall:.2f} s; commanding again"
         )
 
     # --- periodic messages ----------------------------------------------------------------
-
-    def _heartbeat(self, now: float, force: bool = False) -> None:
-        """HEARTBEAT to the plant (armed, HIL) and to the GCS (the commander's mode in
-        PX4's encoding, armed, MAV_STATE: standby on the ground, active in the air,
-        critical in failsafe)."""
-        if not force and now < self._next_heartbeat:
-            return
-        self._next_heartbeat = now + HEARTBEAT_S
-        m2 = wire.mavlink2
-        commander = self.fc.commander
-        armed = commander.armed and not self.failsafe
-        if self.failsafe:
-            status = m2.MAV_STATE_CRITICAL
-        elif self.fc.started and commander.in_air:
-            status = m2.MAV_STATE_ACTIVE
-        else:
-            status = m2.MAV_STATE_STANDBY
-        mode = wire.HIL_ENABLED | (wire.ARMED if armed else 0)
-        sent = self.plant.send(wire.encode_heartbeat(self.mav, m2.MAV_TYPE_QUADROTOR, mode, status))
-        if self.tlog is not None:
-            self.tlog.write(sent)
-        if self.station is not None:
-            custom = commander.mode.custom_mode
-            self._to_gcs([telemetry.heartbeat(self.gcs_mav, custom, armed, status)])
-        for link in (self.plant, self.gcs):
-            for notice in link.signing_notices() if link is not None else ():
-                print(f"{self.tag}: {notice}", file=sys.stderr, flush=True)
-
-    def _link_status(self, now: float) -> None:
-        """Once a second: the link's health to the GCS, and `link_degraded` /
-        `link_recovered` status events (and a line on stderr) when it crosses the limits."""
-        if now < self._next_link_status or self.fc.estimate is None:
-            return
-        self._next_link_status = now + LINK_STATUS_S
-        h = self.health.snapshot()
-        age = h.get("age_p99_ms", 0.0)
-        if self.station is not None:
-            armable = not self.failsafe
-            self._to_gcs(
-                wire.encode_link_status(
-                    self.gcs_mav, self.fc.estimate, h["loss"], self.health.lost, age, armable
-                )
-            )
-        degraded = h["loss"] >= DEGRADED_LOSS or age >= DEGRADED_AGE_MS
-        recovered = h["loss"] < 0.5 * DEGRADED_LOSS and age < 0.5 * DEGRADED_AGE_MS
-        if degraded == self._link_degraded or (not degraded and not recovered):
-            return
-        self._link_degraded = degraded
-        event = Event.LINK_DEGRADED if degraded else Event.LINK_RECOVERED
-        print(
-            f"{self.tag}: {event.replace('_', ' ')}: {h['loss']:.1%} of the states lost, "
-            f"{h['reordered']} reordered, {h['duplicates']} duplicated in the last second, "
-            f"age p99 {age:g} ms",
-            file=sys.stderr,
-            flush=True,
-        )
-        if self.zenoh is not None:
-            self.zenoh.publish_status(event, **h)
 
     def _timesync(self, now: float) -> None:
         """Real time, once the plant's clock runs: ask the plant for its clock."""
@@ -626,8 +412,17 @@ class ControllerDaemon:
             return
         self._next_timesync = now + TIMESYNC_S
         stamp = time.perf_counter_ns()
-        self._syncs.append(stamp)
+        self.intake.expect_timesync(stamp)
         self.plant.send(wire.encode_timesync(self.mav, 0, stamp))
+
+    def _waiting(self, now: float) -> None:
+        """No state at all `WAITING_NOTICE_S` after the start: say so, once."""
+        if not self.fc.started and now >= self._waiting_notice:
+            self._waiting_notice = float("inf")
+            self.outbox.say(
+                f"no state from the plant on {self.plant.url} after {WAITING_NOTICE_S:g} s: "
+                "is it running, and do both sides have the same --signing-key (or none)?"
+            )
 
     # --- loop -----------------------------------------------------------------------------------
 
@@ -659,20 +454,16 @@ class ControllerDaemon:
 
     def start(self) -> None:
         """Say what runs; with zenoh, declare the vehicle's keys (commands may come at once)."""
-        mode = "lockstep" if self.cfg.lockstep else f"real time x{self.cfg.speed_factor:g}"
-        print(
-            f"{self.tag}: plant {self.plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
-            f"{1.0 / self.dt:g} Hz, {mode}, trajectory {self.cfg.trajectory}, law {self.cfg.law}",
-            file=sys.stderr,
-            flush=True,
+        cfg = self.cfg
+        mode = "lockstep" if cfg.lockstep else f"real time x{cfg.speed_factor:g}"
+        self.outbox.say(
+            f"plant {self.plant.url}, GCS {self.gcs.url if self.gcs else 'none'}, "
+            f"{1.0 / self.dt:g} Hz, {mode}, trajectory {cfg.trajectory}, law {cfg.law}"
         )
         self._waiting_notice = time.perf_counter() + WAITING_NOTICE_S
         if self.zenoh_session is not None:
-            self.zenoh = ControllerLink(
-                self.zenoh_session,
-                schemas.keys(self.cfg.vehicle_name),
-                self.cfg.volume,
-                self._on_command,
+            self.outbox.zenoh = ControllerLink(
+                self.zenoh_session, schemas.keys(cfg.vehicle_name), cfg.volume, self._on_command
             )
 
     def running(self, now: float) -> bool:
@@ -680,19 +471,20 @@ class ControllerDaemon:
         return not self.stop_requested and not (self.finished and self._lingered(now))
 
     def receive(self, data: bytes, now: float) -> None:
-        """A datagram of the plant link, then the rest of its backlog."""
+        """A datagram of the plant link, then the rest of its backlog (`PlantIntake.backlog`)."""
         self._handle(data, now)
-        self._drain(now)
+        for more in self.intake.backlog(self.plant):
+            self._handle(more, now)
 
     def service(self, now: float) -> None:
         """Everything due at `now`: failsafe, the real-time tick, the GCS, the periodic
         messages; `due` is then the wall time this must be called again (at the latest)."""
-        fc = self.fc
+        fc, outbox = self.fc, self.outbox
         if (
             fc.started
             and not self.failsafe
             and not self.finished
-            and now - self._last_state_wall > FAILSAFE_S
+            and now - self.last_state_wall > FAILSAFE_S
         ):
             self._enter_failsafe(now)
         tick = self._next_tick
@@ -701,20 +493,12 @@ class ControllerDaemon:
         if self.station is not None and now >= self._next_gcs_poll:
             self._next_gcs_poll = now + GCS_POLL_S
             self._serve_gcs(now)
-        self._heartbeat(now)
-        self._link_status(now)
-        if not fc.started and now >= self._waiting_notice:
-            self._waiting_notice = float("inf")
-            print(
-                f"{self.tag}: no state from the plant on {self.plant.url} after "
-                f"{WAITING_NOTICE_S:g} s: is it running, and do both sides have the "
-                "same --signing-key (or none)?",
-                file=sys.stderr,
-                flush=True,
-            )
+        outbox.heartbeat(fc, self.failsafe, now)
+        outbox.link_status(fc, self.failsafe, now)
+        self._waiting(now)
         if self.realtime:
             self._timesync(now)
-        due = min(now + RECV_TIMEOUT_S, self._next_heartbeat)
+        due = min(now + RECV_TIMEOUT_S, outbox.next_heartbeat)
         if self._next_tick is not None and not self.finished:
             due = min(due, self._next_tick)
         if self.station is not None:
@@ -734,20 +518,6 @@ class ControllerDaemon:
         if self.tlog is not None:
             self.tlog.close()
 
-    def _drain(self, now: float) -> None:
-        """Everything else the plant link holds (at most `DRAIN_READS` datagrams), before
-        the next command: after a stall (the machine busy, the process descheduled) the
-        backlog is read at once, so the command is computed from the newest state, not
-        one per queued state from ever older ones (which would predict ever further ahead,
-        each command costlier than the period, and never catch up)."""
-        plant = self.plant
-        plant.timeout = 0.0
-        for _ in range(DRAIN_READS):
-            data = plant.recv()
-            if data is None:
-                return
-            self._handle(data, now)
-
     def _lingered(self, now: float) -> bool:
         """After the last step: in lockstep, stay until the plant has sent no state for
         `LINGER_S` (at most `LINGER_MAX_S`), answering repeats of the last state (its answer
@@ -761,12 +531,16 @@ class ControllerDaemon:
     def _request_stop(self, signum, frame) -> None:
         self.stop_requested = True
 
+    def _add_block(self, block) -> None:
+        self._metrics.add(columns_of(block))
+
     def metrics(self) -> dict | None:
         """SPEC §3 metrics of the flight so far (None before two steps)."""
-        if len(self.recorder) < 2:
+        self.recorder.flush()
+        if self._metrics.rows < 2:
             return None
-        m = flight_metrics(self.recorder.arrays(), self.dt)
-        wall = self._last_state_wall - (self._first_wall or self._last_state_wall)
+        m = self._metrics.result()
+        wall = self.last_state_wall - (self._first_wall or self.last_state_wall)
         span = self.flown
         m["wall_time_s"] = wall
         m["realtime_factor"] = span / wall if wall > 0 else None
@@ -781,7 +555,7 @@ class ControllerDaemon:
             "invalid": self.invalid,
             "failsafes": self.failsafes,
             "restarts": self.restarts,
-            **self.decoder.counters(),
+            **self.intake.decoder.counters(),
             "ignored": self.ignored,
         }
         if self.plant.verifier is not None:

@@ -184,7 +184,9 @@ def test_realtime_hover_in_wind_is_stable(daemons, tmp_path):
     # depends on the VM's scheduler: 1350-1440 of 1500 seen on this one, 900 when busy.
     commands = int(controller.summary()["steps"])
     assert 0.5 * 1500 <= commands <= 1500
-    assert int(summary["commands"]) <= commands + 10  # what reached the plant
+    # what reached the plant: the commands, and the answers sent again for states the
+    # plant sent again while the clock was not yet ready (more of them on a busy machine)
+    assert int(summary["commands"]) <= commands + int(controller.summary()["duplicates"]) + 10
 
     # mavlogdump.py, pymavlink's own log reader (the module of the installed pymavlink, not
     # whatever `mavlogdump.py` is first on PATH), reads the tlog.
