@@ -396,9 +396,15 @@ class ControllerDaemon:
         return (self.health.newest_us or 0) * 1e-6
 
     def _leave_failsafe(self, state: VehicleState, now: float) -> None:
+        """States again: command again; the law and the estimate start over at this state
+        if simulated time was lost meanwhile (in lockstep a silent plant waits for us, its
+        time frozen: the flight goes on as if nothing happened, as it must to stay
+        deterministic)."""
         self.failsafe = False
         self.fc.commander.set_failsafe(False)
-        self.fc.resume(state)
+        seen = self.fc.seen
+        if seen is None or state.t - seen.t > 1.5 * self.dt:
+            self.fc.resume(state)
         self.outbox.say(
             f"states are back at t = {state.t:.3f} s after "
             f"{now - self.last_state_wall:.2f} s; commanding again"

@@ -541,3 +541,29 @@ def test_up_stops_everything_on_ctrl_c(tmp_path):
     assert "interrupted" in stdout  # the metrics of the flight so far
     assert not any(Path(f"/proc/{pid}").exists() for pid in children)
     assert (out / "record.npy").is_file()
+
+
+def test_a_lockstep_plant_paused_past_the_failsafe_flies_on_bit_for_bit(daemons, tmp_path):
+    """Lockstep: the plant process stopped for 0.3 s of wall time (SIGSTOP, as a loaded
+    machine may) sets off the controller's failsafe, but no simulated time was lost: the
+    flight goes on exactly as the undisturbed one."""
+    truths = []
+    for paused in (False, True):
+        out = tmp_path / ("paused" if paused else "steady")
+        port = free_udp_port()
+        plant = start_plant(daemons, port, "--duration", "20", "--scenario", "2", "--out", str(out))
+        controller = start_controller(daemons, port, "--duration", "20", "--scenario", "2",
+                                      "--trajectory", "helix", "--no-zenoh")  # fmt: skip
+        if paused:
+            plant.wait_line(r"plant: controller at", timeout=30)  # flying: pause it at once
+            plant.proc.send_signal(signal.SIGSTOP)
+            time.sleep(0.3)
+            plant.proc.send_signal(signal.SIGCONT)
+        assert controller.finish(timeout=60)[0] == 0 and plant.finish(timeout=10)[0] == 0
+        if paused:
+            assert controller.summary()["failsafes"] == "1", controller.lines[-5:]
+        truths.append(load(out / TRUTH_FILE))
+    steady, paused = truths
+    assert len(steady["t"]) == len(paused["t"]) == 10_000
+    for key in ("position", "attitude", "velocity", "rates"):
+        assert np.array_equal(steady[key], paused[key]), key
