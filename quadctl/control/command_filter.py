@@ -4,51 +4,104 @@ Each axis is the critically damped second-order filter ẍ = ω_n²(u − x) −
 exactly (zero-order hold on u) over the elapsed time of each step, so it is stable at any
 ω_n·dt and a lost state costs no accuracy. Yaw is filtered on the short way round: the
 input is moved by a multiple of 2π next to the filter state.
+
+Kernels (numba nopython, float64, cached; callable from Python and from @njit code):
+
+    filter_reset(S, angles, rates) -> None          angles, rates: 3 floats each
+    filter_step(target, dt, S, P) -> (η_f, η̇_f, η̈_f)   target: 3 floats; each result a
+                                                         3-tuple
+
+Parameters P (float64[FILTER_PARAMS_SIZE]): FP_BANDWIDTH ω_n, rad/s.
+State S (float64[FILTER_STATE_SIZE]): FS_X + 0..2 the filtered angles, FS_XD + 0..2 their
+rates.
 """
 
 from __future__ import annotations
 
 import math
 
-from quadctl.state import Vec3, wrap_pi
+import numpy as np
+from numba import njit
+
+from quadctl.control.numeric import wrap_pi
+from quadctl.control.vectors import floats3
+from quadctl.state import Vec3
+
+FP_BANDWIDTH = 0
+FILTER_PARAMS_SIZE = 1
+
+FS_X = 0
+FS_XD = 3
+FILTER_STATE_SIZE = 6
+
+
+@njit(cache=True)
+def filter_reset(S, angles, rates):
+    """The filter at rest at `angles` with `rates`."""
+    for i in range(3):
+        S[FS_X + i] = angles[i]
+        S[FS_XD + i] = rates[i]
+
+
+@njit(cache=True)
+def _transition(a, dt):
+    """e^{A dt} for A = [[0, 1], [−a², −2a]]."""
+    e = math.exp(-a * dt)
+    return e * (1.0 + a * dt), e * dt, -e * a * a * dt, e * (1.0 - a * dt)
+
+
+@njit(cache=True)
+def _filter_axis(i, u, m00, m01, m10, m11, a, S):
+    """Axis i advanced towards u by the transition m: (x, ẋ, ẍ) at the end."""
+    ex = S[FS_X + i] - u
+    xd = S[FS_XD + i]
+    ex, xd = m00 * ex + m01 * xd, m10 * ex + m11 * xd
+    x = u + ex
+    S[FS_X + i] = x
+    S[FS_XD + i] = xd
+    return x, xd, -a * a * ex - 2.0 * a * xd
+
+
+@njit(cache=True)
+def filter_step(target, dt, S, P):
+    """Advance `dt` seconds towards `target` (η^d): (η_f, η̇_f, η̈_f) at the end."""
+    a = P[FP_BANDWIDTH]
+    m00, m01, m10, m11 = _transition(a, dt)
+    x2 = S[FS_X + 2]
+    x0, xd0, acc0 = _filter_axis(0, target[0], m00, m01, m10, m11, a, S)
+    x1, xd1, acc1 = _filter_axis(1, target[1], m00, m01, m10, m11, a, S)
+    x2, xd2, acc2 = _filter_axis(2, x2 + wrap_pi(target[2] - x2), m00, m01, m10, m11, a, S)
+    return (x0, x1, x2), (xd0, xd1, xd2), (acc0, acc1, acc2)
 
 
 class CommandFilter:
-    """Three critically damped second-order filters: η^d → (η_f, η̇_f, η̈_f)."""
+    """Three critically damped second-order filters: η^d → (η_f, η̇_f, η̈_f). The shell of
+    the filter kernels; `S` and `P` may be views into a cascade's arrays."""
 
-    def __init__(self, bandwidth: float):
+    def __init__(self, bandwidth: float, S: np.ndarray | None = None,
+                 P: np.ndarray | None = None):  # fmt: skip
+        self.S = np.zeros(FILTER_STATE_SIZE) if S is None else S
+        self.P = np.zeros(FILTER_PARAMS_SIZE) if P is None else P
         self.set_bandwidth(bandwidth)
         self.reset((0.0, 0.0, 0.0))
 
     def set_bandwidth(self, bandwidth: float) -> None:
         """ω_n from the next step on; the filter's state carries over (no jump)."""
-        self._a = bandwidth
-        self._dt = math.nan
-        self._m = (1.0, 0.0, 0.0, 1.0)
+        self.P[FP_BANDWIDTH] = bandwidth
 
-    def _transition(self, dt: float) -> tuple[float, float, float, float]:
-        """e^{A dt} for A = [[0, 1], [−a², −2a]], kept for the last dt (usually the period)."""
-        if dt != self._dt:
-            a = self._a
-            e = math.exp(-a * dt)
-            self._m = (e * (1.0 + a * dt), e * dt, -e * a * a * dt, e * (1.0 - a * dt))
-            self._dt = dt
-        return self._m
+    @property
+    def x(self) -> np.ndarray:
+        """The filtered angles (a view of the state)."""
+        return self.S[FS_X : FS_X + 3]
+
+    @property
+    def xd(self) -> np.ndarray:
+        """Their rates (a view of the state)."""
+        return self.S[FS_XD : FS_XD + 3]
 
     def reset(self, angles: Vec3, rates: Vec3 = (0.0, 0.0, 0.0)) -> None:
-        self.x = list(angles)
-        self.xd = list(rates)
+        filter_reset(self.S, floats3(angles), floats3(rates))
 
     def step(self, target: Vec3, dt: float) -> tuple[Vec3, Vec3, Vec3]:
         """Advance `dt` seconds towards `target`: (η_f, η̇_f, η̈_f) at the end."""
-        m00, m01, m10, m11 = self._transition(dt)
-        a = self._a
-        x, xd = self.x, self.xd
-        u = [target[0], target[1], x[2] + wrap_pi(target[2] - x[2])]
-        acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            ex = x[i] - u[i]
-            ex, xd[i] = m00 * ex + m01 * xd[i], m10 * ex + m11 * xd[i]
-            x[i] = u[i] + ex
-            acc[i] = -a * a * ex - 2.0 * a * xd[i]
-        return (x[0], x[1], x[2]), (xd[0], xd[1], xd[2]), (acc[0], acc[1], acc[2])
+        return filter_step(floats3(target), float(dt), self.S, self.P)
