@@ -21,6 +21,15 @@ RUN_ID = os.environ.setdefault(TEST_RUN_ENV, uuid.uuid4().hex)  # inherited by e
 LEFTOVER_GRACE_S = 10.0  # processes still ending at the run's end get this long
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _flight_core_compiled():
+    """The compiled flight core loaded once before any test (compiled, on a fresh clone),
+    so no daemon a test starts compiles it while the test waits on it."""
+    from quadctl import compiled
+
+    compiled.load(lambda text: sys.stderr.write(f"\ntests: {text}\n"))
+
+
 @pytest.fixture(scope="session")
 def vehicle():
     return load_vehicle()

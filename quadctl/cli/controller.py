@@ -47,6 +47,9 @@ MCAP_CLOSE_S = 2.0  # a controller waits this long for its MCAP follower to end 
 
 
 def cmd_controller(args) -> int:
+    from quadctl import compiled
+
+    compiled.load(lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     from bridge.link import LinkError
     from quadctl.flight.daemon import ControllerDaemon, run_fleet
 

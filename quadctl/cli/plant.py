@@ -33,6 +33,9 @@ from quadctl.cli.options import (
 
 
 def cmd_plant(args) -> int:
+    from quadctl import compiled
+
+    compiled.load(lambda text: print(f"plant: {text}", file=sys.stderr, flush=True))
     from bridge.link import LOCKSTEP_SPIN_S, Link, LinkError
     from plant.daemon import (
         RECV_TIMEOUT_S,

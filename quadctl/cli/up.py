@@ -56,6 +56,7 @@ if TYPE_CHECKING:
     from quadctl.flight_log import FlightFollower
 
 START_TIMEOUT_S = 10.0
+COMPILE_TIMEOUT_S = 600.0  # the plant's start when it compiles the flight core first
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
 AFTER_PLANT_S = 5.0  # controllers still running this long after the plant ended are stopped
@@ -126,15 +127,18 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait()
 
 
-def _wait_plant(plant: subprocess.Popen, listening: threading.Event) -> None:
-    """Until the plant says it listens (its ports bound). Not by probing the port: a probe
-    is a bind, which the plant's own probe could meet."""
-    deadline = time.monotonic() + START_TIMEOUT_S
+def _wait_plant(plant: subprocess.Popen, listening: threading.Event,
+                compiling: threading.Event) -> None:  # fmt: skip
+    """Until the plant says it listens (its ports bound; longer if it said it compiles the
+    flight core). Not by probing the port: a probe is a bind, which the plant's own probe
+    could meet."""
+    start = time.monotonic()
     while not listening.wait(0.01):
         if plant.poll() is not None:
             raise UsageError(f"the plant exited with status {plant.returncode} before listening")
-        if time.monotonic() > deadline:
-            raise UsageError(f"the plant did not start listening in {START_TIMEOUT_S:g} s")
+        limit = COMPILE_TIMEOUT_S if compiling.is_set() else START_TIMEOUT_S
+        if time.monotonic() - start > limit:
+            raise UsageError(f"the plant did not start listening in {limit:g} s")
 
 
 def _zenoh_options(args) -> list[str]:
@@ -354,16 +358,20 @@ def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -
         time.sleep(0.02)
 
 
-def _relay(stream, summary: list[str], listening: threading.Event) -> threading.Thread:
-    """Pass the plant's stderr through, setting `listening` at its "listening" line and
-    keeping its summary line (in the background, until the stream ends: join the thread
-    returned)."""
+def _relay(stream, summary: list[str], listening: threading.Event,
+           compiling: threading.Event) -> threading.Thread:  # fmt: skip
+    """Pass the plant's stderr through, setting `listening` at its "listening" line (and
+    `compiling` at its compiling notice), keeping its summary line (in the background,
+    until the stream ends: join the thread returned)."""
+    from quadctl.compiled import COMPILING
 
     def run() -> None:
         for line in stream:
             sys.stderr.write(line)
             if line.startswith("plant: listening "):
                 listening.set()
+            elif COMPILING in line:
+                compiling.set()
             elif line.startswith("plant: summary "):
                 summary.append(line.strip())
 
@@ -463,9 +471,9 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
     plant = spawn(plant_cmd, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     flight.plant = plant
     flight.procs.append(plant)
-    listening = threading.Event()
-    flight.relay = _relay(plant.stderr, flight.plant_summary, listening)
-    _wait_plant(plant, listening)
+    listening, compiling = threading.Event(), threading.Event()
+    flight.relay = _relay(plant.stderr, flight.plant_summary, listening, compiling)
+    _wait_plant(plant, listening, compiling)
     if args.secure:
         flight.procs.append(_start_router(args.secure))
     elif router is not None and args.zenoh_config is None and args.zenoh_connect is None:
