@@ -2,7 +2,8 @@
 
 Pure and I/O-free. Everything is in the world frame of SPEC §1 (ENU, z up, SI units) and
 uses the controller's clock: `sample(t)` takes absolute time in seconds. Numpy is only used
-while planning; `sample` does plain float math because it runs at the control rate.
+while planning; `sample` does plain float math because it runs at the control rate. The
+helix is also compiled (`helix_kernel`, from the same source) for the offline loop.
 
 Waypoint transitions are C2: each segment is a quintic (minimum-jerk) polynomial per axis
 with position, velocity and acceleration fixed at both ends, so neither a new command nor a
@@ -17,6 +18,7 @@ from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from quadctl.state import ZERO3, Reference, Vec3, wrap_pi
 
@@ -27,6 +29,7 @@ _MIN_JERK_PEAK = 1.875
 #: Relative slack on the sampled limits (the grid is a hair below the true peak).
 _LIMIT_SLACK = 1e-9
 _GRID = np.linspace(0.0, 1.0, 129)
+_new = tuple.__new__
 
 
 @runtime_checkable
@@ -57,19 +60,29 @@ class Helix(Trajectory):
         self.name = "helix"
 
     def sample(self, t: float) -> Reference:
-        """Position and exact analytic first and second derivatives."""
-        tau = t - self.t0
-        c = math.cos(0.5 * tau)
-        s = math.sin(0.5 * tau)
-        rx = 1.0 + tau
-        ry = 4.0 + 0.1 * tau
+        """Position and exact analytic first and second derivatives (`helix_at`)."""
         ox, oy, oz = self.origin
-        return Reference(
-            (ox + rx * c, oy + ry * s, oz + 1.0 + 0.5 * tau),
-            (c - 0.5 * rx * s, 0.1 * s + 0.5 * ry * c, 0.5),
-            (-s - 0.25 * rx * c, 0.1 * c - 0.25 * ry * s, 0.0),
-            0.0,
-        )
+        return _new(Reference, helix_at(t - self.t0, ox, oy, oz))
+
+
+def helix_at(tau: float, ox: float, oy: float, oz: float):
+    """The helix of `Helix` at τ = t − t0 from origin (ox, oy, oz): (p^d, ṗ^d, p̈^d, ψ^d),
+    the fields of its Reference. The one source of the formula: `Helix.sample` calls it,
+    and `helix_kernel` is it compiled (numba, cached, no fastmath: the same IEEE
+    operations in the same order, sin and cos from the same libm), for compiled loops."""
+    c = math.cos(0.5 * tau)
+    s = math.sin(0.5 * tau)
+    rx = 1.0 + tau
+    ry = 4.0 + 0.1 * tau
+    return (
+        (ox + rx * c, oy + ry * s, oz + 1.0 + 0.5 * tau),
+        (c - 0.5 * rx * s, 0.1 * s + 0.5 * ry * c, 0.5),
+        (-s - 0.25 * rx * c, 0.1 * c - 0.25 * ry * s, 0.0),
+        0.0,
+    )
+
+
+helix_kernel = njit(cache=True)(helix_at)
 
 
 class Hover(Trajectory):

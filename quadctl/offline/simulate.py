@@ -1,22 +1,75 @@
-"""Offline runs: the paper's scenarios flown in one process, no network (section IV)."""
+"""Offline runs: the paper's scenarios flown in one process, no network (section IV).
+
+The flight loop is compiled (issue 22): `fly_chunk` steps the law, the model, the sensing
+and the recording in one numba kernel over preallocated arrays, a simulated second a call
+(so that `progress` is still called once a second; `fly_offline` calls its compiled entry
+point, without type dispatch). It calls every part's own kernel and copies none: the
+law's frame kernel (`LAW_KERNELS[kind]`, the kernel the law's shell calls in its `step`,
+on the shell's own frame), the model's `step`, the helix's `helix_kernel`. What the kernel
+cannot draw bit for bit comes from Python, a chunk at a time, from the same seeded
+streams in the same order: the disturbances (`samples(n)`, the values of n `sample()`
+calls) and the sensor's noise (`_Sensor.noise(n)`). The kernel writes the rows of the
+record in its column order (`quadctl.record.COLUMNS`) straight into the Recorder's array,
+so the record, the metrics and `diverged` are those of the step-by-step loop over the
+shells, to the last bit (tests/unit/test_offline_kernel.py, tests/unit/test_golden.py).
+A law that is no `FramedLaw` with a kernel of LAW_KERNELS flies that loop
+(`fly_stepwise`), to the same record, slower.
+
+numba's cache does not see a change in another module: `fly_chunk` links in the kernels
+it calls, so after editing a law (quadctl/control/*.py, quadctl/airframe.py), the model
+(quadctl/model/dynamics.py, ground.py) or the helix (quadctl/trajectory.py), touch this
+file or clear the __pycache__ directories; tests/unit/test_law_kernels.py, which flies
+`fly_offline` under NUMBA_DISABLE_JIT=1 against the compiled loop, catches a stale cache.
+"""
 
 from __future__ import annotations
 
 import collections
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import boolean, float64, int64, njit, types
 
 from quadctl.control import CascadedController
+from quadctl.control.cascade import cascade_frame
+from quadctl.control.pid import pid_frame
+from quadctl.control.se3 import se3_frame
+from quadctl.control.vectors import (
+    F_LAW,
+    F_OUT,
+    F_REF,
+    F_STATE,
+    O_D_INNER,
+    O_D_OUTER,
+    O_ETA_D,
+    O_OMEGA,
+    O_RATE_ERROR,
+    O_SATURATED,
+    O_SURFACE,
+    O_THRUST,
+    O_TORQUE,
+    R_ACC,
+    R_POS,
+    R_VEL,
+    R_YAW,
+    X_ATT,
+    X_POS,
+    X_RATES,
+    X_T,
+    X_VEL,
+    FramedLaw,
+    entry_point,
+)
 from quadctl.metrics import flight_metrics
 from quadctl.model.disturbances import for_scenario
-from quadctl.model.dynamics import Quadrotor
+from quadctl.model.dynamics import STEP_WORK_SIZE, Quadrotor, step
 from quadctl.params import Gains, VehicleParams
-from quadctl.record import Recorder
+from quadctl.record import COLUMNS, Recorder
 from quadctl.state import VehicleState
-from quadctl.trajectory import Helix
+from quadctl.trajectory import Helix, helix_kernel
 
 SCENARIOS = (1, 2, 3)
 PAPER_DURATION_S = 30.0
@@ -25,6 +78,7 @@ PAPER_DURATION_S = 30.0
 #: A run whose position error grows past this, or whose state is no longer finite, has
 #: diverged: it is stopped there.
 DIVERGED_M = 10.0
+_LIMIT = DIVERGED_M * DIVERGED_M
 
 
 @dataclass(frozen=True)
@@ -89,6 +143,17 @@ class _Sensor:
             (r[0] + n[9], r[1] + n[10], r[2] + n[11]),
         )
 
+    def noise(self, n: int) -> np.ndarray:
+        """The noise of the next n states seen, float64 (n, 12) [position, velocity,
+        attitude, rates]: the draws n calls would take, in their order ((0, 12) when the
+        sensing adds none; the delay is the compiled loop's)."""
+        if not self.sensing.noisy:
+            return _NO_NOISE
+        return self._rng.standard_normal((n, 12)) * self._sigma
+
+
+_NO_NOISE = np.zeros((0, 12))
+
 
 @dataclass
 class RunResult:
@@ -115,7 +180,8 @@ def fly_offline(
     beyond `DIVERGED_M`, or a state no longer finite) stops there, `diverged` set.
     `observe` False skips the disturbance observer (passive: the flight is the same).
     `law`: another control law to fly (`quadctl.control.laws.make_law`) instead of the
-    paper's with `gains`."""
+    paper's with `gains`. Flown by the compiled loop (`fly_chunk`); a law that is no
+    `FramedLaw` step by step in Python (`fly_stepwise`), to the same record."""
     controller = law if law is not None else CascadedController(vehicle, gains, observe)
     dt = controller.dt
     plant = Quadrotor(plant_vehicle or vehicle, dt, settings.substeps)
@@ -129,10 +195,77 @@ def fly_offline(
     steps = round(settings.duration / dt)
     state = plant.state()
     controller.reset(state, path.sample(state.t))
-    per_second = max(1, round(1.0 / dt))
-    diverged = False
-    limit = DIVERGED_M * DIVERGED_M
+    kind = law_kind(controller)
+    fly = fly_stepwise if kind is None else _fly_compiled
     start = time.perf_counter()
+    diverged = fly(controller, kind, plant, disturbance, sense, path, recorder, steps,
+                   settings.duration, progress)  # fmt: skip
+    wall = time.perf_counter() - start
+    metrics = flight_metrics(recorder.arrays(), dt)
+    metrics["wall_time_s"] = wall
+    metrics["realtime_factor"] = settings.duration / wall if wall > 0 else None
+    return RunResult(metrics, recorder, wall, diverged)
+
+
+#: The frame kernels the compiled loop calls, by law kind (`law_kind`): a law's shell calls
+#: the same kernel in its `step`.
+LAW_KERNELS = (cascade_frame, pid_frame, se3_frame)
+
+
+def law_kind(law) -> int | None:
+    """The index in LAW_KERNELS of the frame kernel a `FramedLaw` shell's `step` calls (the
+    kernel the shell holds the compiled entry point of); None for any other law."""
+    if not isinstance(law, FramedLaw):
+        return None
+    held = getattr(law, "_kernel", None)
+    for kind, kernel in enumerate(LAW_KERNELS):
+        if held is kernel or held is entry_point(kernel):  # (the first: NUMBA_DISABLE_JIT)
+            return kind
+    return None
+
+
+def _fly_compiled(controller, kind, plant, disturbance, sense, path, recorder, steps,
+                  duration, progress) -> bool:  # fmt: skip
+    """`fly_chunk` a simulated second a call, into the recorder's own rows (a record of
+    `steps` rows, cut to those flown); whether the run diverged."""
+    dt = plant.dt
+    per_second = max(1, round(1.0 / dt))
+    frame = controller.frame.array
+    x = np.array(plant.x)
+    omega = np.array(plant.omega)
+    support = np.zeros(3)
+    work = np.zeros(STEP_WORK_SIZE)
+    origin = np.array((path.t0, *path.origin))
+    delay = 0 if sense is None else sense.sensing.delay_steps
+    data = recorder._data = array("d", _ZERO) * (steps * ROW_SIZE)
+    rows = np.frombuffer(data).reshape(steps, ROW_SIZE)  # the kernel writes the record
+    t, done, diverged = plant.t, 0, False
+    while done < steps and not diverged:
+        end = min(steps, done + per_second)
+        m = end - done
+        noise = _NO_NOISE if sense is None else sense.noise(m)
+        done, t, diverged = _fly_chunk(
+            kind, frame, x, omega, support, work, plant.P, plant.ground.G, dt,
+            plant.substeps, origin, disturbance.samples(m), noise, rows, done, end, delay,
+            _LIMIT, t,
+        )  # fmt: skip
+        if progress is not None and not diverged and done % per_second == 0:
+            progress(t, duration)
+    del rows  # (no view of the record left: it may be cut)
+    if done < steps:
+        del data[done * ROW_SIZE :]
+    plant.x, plant.omega, plant.t = x, omega, t
+    return diverged
+
+
+_ZERO = array("d", [0.0])
+
+
+def fly_stepwise(controller, kind, plant, disturbance, sense, path, recorder, steps,
+                 duration, progress) -> bool:  # fmt: skip
+    """The loop over the shells, one Python step at a time (for a law that is no
+    `FramedLaw`); whether the run diverged."""
+    per_second = max(1, round(1.0 / plant.dt))
     for k in range(1, steps + 1):
         state = plant.state()
         ref = path.sample(state.t)
@@ -140,14 +273,133 @@ def fly_offline(
         recorder.append(state, ref, out)
         p, pd = state.position, ref.position
         e2 = (pd[0] - p[0]) ** 2 + (pd[1] - p[1]) ** 2 + (pd[2] - p[2]) ** 2
-        if not e2 < limit:  # also NaN
-            diverged = True
-            break
+        if not e2 < _LIMIT:  # also NaN
+            return True
         plant.step(out.omega, *disturbance.sample())
         if progress is not None and k % per_second == 0:
-            progress(plant.t, settings.duration)
-    wall = time.perf_counter() - start
-    metrics = flight_metrics(recorder.arrays(), dt)
-    metrics["wall_time_s"] = wall
-    metrics["realtime_factor"] = settings.duration / wall if wall > 0 else None
-    return RunResult(metrics, recorder, wall, diverged)
+            progress(plant.t, duration)
+    return False
+
+
+def _column_offsets() -> dict[str, int]:
+    offsets, at = {}, 0
+    for name, width in COLUMNS.items():
+        offsets[name] = at
+        at += width
+    return offsets
+
+
+# A row of the record (quadctl.record.COLUMNS, in order): the column's first double.
+_AT = _column_offsets()
+ROW_SIZE = sum(COLUMNS.values())
+C_T = _AT["t"]
+C_POS = _AT["position"]
+C_POS_D = _AT["position_d"]
+C_VEL = _AT["velocity"]
+C_VEL_D = _AT["velocity_d"]
+C_ATT = _AT["attitude"]
+C_ATT_D = _AT["attitude_d"]
+C_RATES = _AT["rates"]
+C_THRUST = _AT["thrust"]
+C_TORQUE = _AT["torque"]
+C_OMEGA = _AT["omega"]
+C_SATURATED = _AT["saturated"]
+C_SURFACE = _AT["surface"]
+C_RATE_ERROR = _AT["rate_error"]
+C_D_OUTER = _AT["disturbance_outer"]
+C_D_INNER = _AT["disturbance_inner"]
+
+_VEC = float64[::1]
+_ROWS = float64[:, ::1]
+
+
+@njit(
+    types.Tuple((int64, float64, boolean))(
+        int64, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, float64, int64, _VEC, _ROWS, _ROWS,
+        _ROWS, int64, int64, int64, float64, float64,
+    ),
+    cache=True,
+)  # fmt: skip
+def fly_chunk(kind, frame, x, omega, support, work, P, G, dt, substeps, origin, disturbance,
+              noise, rows, first, end, delay, limit, t):  # fmt: skip
+    """Steps `first` .. `end` − 1 of a flight from time `t`; (the steps done, the time
+    after them, whether the run diverged).
+
+    Per step: the true state (x, the model's X, at t) and the helix (`helix_kernel`, origin
+    [t0, ox, oy, oz]) into row `rows[k]` (record.COLUMNS); the state the law sees, that of
+    row max(0, k − delay) plus `noise[k − first]` (no noise: `noise` has no rows), and the
+    reference into the frame; the law (its frame kernel, LAW_KERNELS[kind]); its output into
+    the row; then, unless ‖p^d − p‖² ≥ `limit` or is NaN (diverged: it stops there, its
+    row written), the model's `step` under the command and the disturbance row
+    [Δf_I, Δf_o] `disturbance[k − first]`, and t += dt.
+    """
+    sv = frame[F_STATE:F_REF]
+    rv = frame[F_REF:F_OUT]
+    out = frame[F_OUT:F_LAW]
+    t0 = origin[0]
+    ox = origin[1]
+    oy = origin[2]
+    oz = origin[3]
+    noisy = noise.shape[0] > 0
+    for k in range(first, end):
+        rows[k, C_T] = t
+        for j in range(3):
+            rows[k, C_POS + j] = x[X_POS + j]
+            rows[k, C_VEL + j] = x[X_VEL + j]
+            rows[k, C_ATT + j] = x[X_ATT + j]
+            rows[k, C_RATES + j] = x[X_RATES + j]
+        pd, vd, ad, yaw = helix_kernel(t - t0, ox, oy, oz)
+        for j in range(3):
+            rv[R_POS + j] = pd[j]
+            rv[R_VEL + j] = vd[j]
+            rv[R_ACC + j] = ad[j]
+            rows[k, C_POS_D + j] = pd[j]
+            rows[k, C_VEL_D + j] = vd[j]
+        rv[R_YAW] = yaw
+        seen = k - delay if k >= delay else 0
+        sv[X_T] = rows[seen, C_T]
+        if noisy:
+            n = k - first
+            for j in range(3):
+                sv[X_POS + j] = rows[seen, C_POS + j] + noise[n, j]
+                sv[X_VEL + j] = rows[seen, C_VEL + j] + noise[n, 3 + j]
+                sv[X_ATT + j] = rows[seen, C_ATT + j] + noise[n, 6 + j]
+                sv[X_RATES + j] = rows[seen, C_RATES + j] + noise[n, 9 + j]
+        else:
+            for j in range(3):
+                sv[X_POS + j] = rows[seen, C_POS + j]
+                sv[X_VEL + j] = rows[seen, C_VEL + j]
+                sv[X_ATT + j] = rows[seen, C_ATT + j]
+                sv[X_RATES + j] = rows[seen, C_RATES + j]
+        if kind == 0:
+            cascade_frame(frame)
+        elif kind == 1:
+            pid_frame(frame)
+        else:
+            se3_frame(frame)
+        for j in range(3):
+            rows[k, C_ATT_D + j] = out[O_ETA_D + j]
+            rows[k, C_TORQUE + j] = out[O_TORQUE + j]
+            rows[k, C_SURFACE + j] = out[O_SURFACE + j]
+            rows[k, C_RATE_ERROR + j] = out[O_RATE_ERROR + j]
+            rows[k, C_D_OUTER + j] = out[O_D_OUTER + j]
+            rows[k, C_D_INNER + j] = out[O_D_INNER + j]
+        rows[k, C_THRUST] = out[O_THRUST]
+        for j in range(4):
+            rows[k, C_OMEGA + j] = out[O_OMEGA + j]
+        rows[k, C_SATURATED] = 1.0 if out[O_SATURATED] != 0.0 else 0.0
+        e0 = pd[0] - x[X_POS]
+        e1 = pd[1] - x[X_POS + 1]
+        e2 = pd[2] - x[X_POS + 2]
+        if not e0 * e0 + e1 * e1 + e2 * e2 < limit:  # also NaN
+            return k + 1, t, True
+        n = k - first
+        command = (out[O_OMEGA], out[O_OMEGA + 1], out[O_OMEGA + 2], out[O_OMEGA + 3])
+        inner = (disturbance[n, 0], disturbance[n, 1], disturbance[n, 2])
+        outer = (disturbance[n, 3], disturbance[n, 4], disturbance[n, 5])
+        step(x, omega, command, inner, outer, dt, substeps, P, G, support, work)
+        t += dt
+    return end, t, False
+
+
+_fly_chunk = entry_point(fly_chunk)  # its compiled code, called without type dispatch
