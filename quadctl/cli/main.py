@@ -34,6 +34,9 @@ def cmd_simulate(args) -> int:
         return replay(args)
     if args.run is not None:
         raise UsageError("--run replays a run of a --campaign SPEC.toml")
+    from quadctl import compiled
+
+    compiled.load(lambda text: print(f"simulate: {text}", file=sys.stderr, flush=True))
     from quadctl.control.laws import build_law
 
     vehicle, gains = load_flight_params(args)

@@ -256,8 +256,11 @@ def test_parameters_listed_set_with_effect_refused_and_saved(vehicle, tmp_path):
         time.sleep(0.05)
     assert max(speeds) == pytest.approx(1.5, abs=0.1)  # cruise: 1.5 m/s, not the default
 
-    # In flight, a gain set bumplessly: no jump in the position.
+    # In flight, a gain set bumplessly: no jump in the position (once the vehicle has
+    # settled at the waypoint: still arriving, it drifts by a few cm on a busy machine).
     wait_for("stopped there", lambda: v.speed() < 0.03, 5.0)
+    time.sleep(1.0)
+    wait_for("settled there", lambda: v.speed() < 0.01, 5.0)
     before = v.enu()
     param.set_param_float("POS_ALPHA1", 2.0 * param.get_param_float("POS_ALPHA1"))
     time.sleep(1.0)
