@@ -22,12 +22,29 @@ from __future__ import annotations
 
 import math
 
-from quadctl.state import Vec3, VehicleState, elapsed, rotation
+import numpy as np
+from numba import float64, njit, types
+
+from quadctl.control.numeric import elapsed_since, py_min, rotation
+from quadctl.state import Vec3, VehicleState
 
 ESTIMATOR_SOURCES = ("auto", "accelerometer", "model")
 
+_F3 = types.UniTuple(float64, 3)
+_F6 = types.UniTuple(float64, 6)
 
-def accelerometer_acceleration(attitude: Vec3, specific_force: Vec3, gravity: float) -> Vec3:
+# The estimate's explicit state, float64[E_SIZE]: p̂, v̂, the time of the last step (and
+# whether there is one), the last velocity innovation.
+E_P = 0
+E_V = 3
+E_T = 6
+E_HAS_T = 7
+E_INNOVATION = 8
+E_SIZE = 11
+
+
+@njit(_F3(_F3, _F3, float64), cache=True)
+def accelerometer_acceleration(attitude, specific_force, gravity):
     """World acceleration a = R(η) f − g z₃ from the body specific force f (FLU, m/s²)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation(attitude)
     fx, fy, fz = specific_force
@@ -38,40 +55,62 @@ def accelerometer_acceleration(attitude: Vec3, specific_force: Vec3, gravity: fl
     )
 
 
+@njit(_F6(float64[::1], float64, _F3, _F3, _F3, float64, float64), cache=True)
+def estimator_step(E, t, position, velocity, acceleration, period, time_constant):
+    """One step of the complementary filter on its state E (in place) for a measurement
+    (position, velocity) at t: predicted over the elapsed time with `acceleration` (world
+    frame, held), then pulled towards the measurement by dt/T. Returns (p̂, v̂)."""
+    dt = elapsed_since(t, E[E_HAS_T], E[E_T], period)
+    E[E_T], E[E_HAS_T] = t, 1.0
+    k = py_min(1.0, dt / time_constant)
+    h = 0.5 * dt * dt
+    for i in range(3):
+        p = E[E_P + i] + E[E_V + i] * dt + acceleration[i] * h
+        v = E[E_V + i] + acceleration[i] * dt
+        innovation = velocity[i] - v  # measured − predicted
+        E[E_INNOVATION + i] = innovation
+        E[E_P + i] = p + k * (position[i] - p)
+        E[E_V + i] = v + k * innovation
+    return (E[0], E[1], E[2], E[3], E[4], E[5])
+
+
 class StateEstimator:
-    """reset(state) at the first measurement, then step(state, a) per state in time order."""
+    """reset(state) at the first measurement, then step(state, a) per state in time order
+    (the shell of `estimator_step`)."""
 
     def __init__(self, period: float, time_constant: float):
         if time_constant <= 0:
             raise ValueError("time_constant must be > 0")
         self.period, self.time_constant = period, time_constant
-        self._p: Vec3 = (0.0, 0.0, 0.0)
-        self._v: Vec3 = (0.0, 0.0, 0.0)
-        self._t: float | None = None
-        self.innovation: Vec3 = (0.0, 0.0, 0.0)  # v − v_predicted at the last step
+        self._E = np.zeros(E_SIZE)
+
+    @property
+    def innovation(self) -> Vec3:
+        """v − v_predicted at the last step."""
+        i = self._E[E_INNOVATION : E_INNOVATION + 3].tolist()
+        return (i[0], i[1], i[2])
 
     def reset(self, state: VehicleState) -> None:
         """Start at `state`: a step at its own time then returns it unchanged."""
-        self._p = state.position
-        self._v = state.velocity
-        self._t = state.t
-        self.innovation = (0.0, 0.0, 0.0)
+        E = self._E
+        E[E_P : E_P + 3] = state.position
+        E[E_V : E_V + 3] = state.velocity
+        E[E_T], E[E_HAS_T] = state.t, 1.0
+        E[E_INNOVATION : E_INNOVATION + 3] = 0.0
 
     def step(self, measured: VehicleState, acceleration: Vec3) -> VehicleState:
         """The estimate at `measured.t`, predicted from the last one with `acceleration`
         (world frame, m/s², held over the elapsed time), then corrected."""
-        dt = elapsed(measured.t, self._t, self.period)
-        self._t = measured.t
-        k = min(1.0, dt / self.time_constant)
-        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self._p, self._v, acceleration
-        (mx, my, mz), (nx, ny, nz) = measured.position, measured.velocity
-        h = 0.5 * dt * dt
-        px, py, pz = px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h
-        vx, vy, vz = vx + ax * dt, vy + ay * dt, vz + az * dt
-        dx, dy, dz = nx - vx, ny - vy, nz - vz  # the innovation: measured − predicted
-        self.innovation = (dx, dy, dz)
-        p = self._p = (px + k * (mx - px), py + k * (my - py), pz + k * (mz - pz))
-        v = self._v = (vx + k * dx, vy + k * dy, vz + k * dz)
+        px, py, pz, vx, vy, vz = estimator_step(
+            self._E,
+            measured.t,
+            measured.position,
+            measured.velocity,
+            acceleration,
+            self.period,
+            self.time_constant,
+        )
+        p, v = (px, py, pz), (vx, vy, vz)
         return VehicleState(measured.t, p, v, measured.attitude, measured.rates)
 
 
@@ -88,31 +127,66 @@ _RESIDUAL_G = 0.3
 _BAD_WINDOWS = 2
 
 
+# The check's explicit state, float64[C_SIZE]: zero readings in a row, the innovation's sum
+# over the window and its count, the window's start (and whether it has one), bad windows in
+# a row.
+C_ZEROS = 0
+C_SUM = 1
+C_N = 4
+C_START = 5
+C_HAS_START = 6
+C_BAD = 7
+C_SIZE = 8
+
+
+@njit(float64(float64[::1], float64, _F3, float64, float64), cache=True)
+def innovation_bias(C, t, innovation, gravity, time_constant):
+    """The check's step on its state C (in place) for the velocity innovation at a state at
+    t: the accelerometer's bias implied by the innovation's mean, |mean| / T, once a
+    `_WINDOW_S` window closes, and that bias if it is the `_BAD_WINDOWS`-th window in a row
+    over `_RESIDUAL_G` g; else −1 (nothing to say)."""
+    for i in range(3):
+        C[C_SUM + i] += innovation[i]
+    C[C_N] += 1.0
+    if C[C_HAS_START] == 0.0:
+        C[C_START], C[C_HAS_START] = t, 1.0
+        return -1.0
+    if t - C[C_START] < _WINDOW_S:
+        return -1.0
+    sx, sy, sz = C[C_SUM], C[C_SUM + 1], C[C_SUM + 2]
+    bias = math.sqrt(sx * sx + sy * sy + sz * sz) / C[C_N] / time_constant
+    C[C_SUM : C_SUM + 3] = 0.0
+    C[C_N], C[C_START] = 0.0, t
+    if bias <= _RESIDUAL_G * gravity:
+        C[C_BAD] = 0.0
+        return -1.0
+    C[C_BAD] += 1.0
+    return bias if C[C_BAD] >= _BAD_WINDOWS else -1.0
+
+
 class AccelerometerCheck:
     """Watches the accelerometer against the thrust commanded and the velocity measured.
     Per state: `reads_zero(thrust)` when all three axes read exactly 0, and
-    `consistent(t, innovation)` with the estimator's velocity innovation; each returns the
-    reason once the accelerometer is found absent or implausible, else None."""
+    `consistent(t, innovation)` with the estimator's velocity innovation
+    (`innovation_bias`); each returns the reason once the accelerometer is found absent or
+    implausible, else None."""
 
     def __init__(self, gravity: float, time_constant: float):
         self.gravity, self.time_constant = gravity, time_constant
-        self.reset()
+        self._C = np.zeros(C_SIZE)
 
     def reset(self) -> None:
-        self._zeros = 0
-        self._sum = [0.0, 0.0, 0.0]
-        self._n = 0
-        self._window_start: float | None = None
-        self._bad = 0
+        self._C[:] = 0.0
 
     def reads_zero(self, thrust: float | None) -> str | None:
         """This state's accelerometer read (0, 0, 0) (thrust: u_th/m commanded since the last
         state) or not (None). Absent after `_ZERO_STATES` zeros in a row under real thrust."""
+        C = self._C
         if thrust is None or thrust < _THRUST_G * self.gravity:
-            self._zeros = 0
+            C[C_ZEROS] = 0.0
             return None
-        self._zeros += 1
-        if self._zeros < _ZERO_STATES:
+        C[C_ZEROS] += 1.0
+        if C[C_ZEROS] < _ZERO_STATES:
             return None
         return (
             f"the accelerometer reads 0 while the thrust commanded gives "
@@ -121,25 +195,8 @@ class AccelerometerCheck:
 
     def consistent(self, t: float, innovation: Vec3) -> str | None:
         """The estimator's velocity innovation (measured − predicted) at a state at t."""
-        s = self._sum
-        s[0] += innovation[0]
-        s[1] += innovation[1]
-        s[2] += innovation[2]
-        self._n += 1
-        start = self._window_start
-        if start is None:
-            self._window_start = t
-            return None
-        if t - start < _WINDOW_S:
-            return None
-        n = self._n
-        bias = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]) / n / self.time_constant
-        self._sum, self._n, self._window_start = [0.0, 0.0, 0.0], 0, t
-        if bias <= _RESIDUAL_G * self.gravity:
-            self._bad = 0
-            return None
-        self._bad += 1
-        if self._bad < _BAD_WINDOWS:
+        bias = innovation_bias(self._C, t, innovation, self.gravity, self.time_constant)
+        if bias < 0.0:
             return None
         return (
             f"the accelerometer disagrees with the measured velocity by {bias / self.gravity:.2f}"

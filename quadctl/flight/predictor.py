@@ -6,14 +6,16 @@ datagram) and a command acts later still (the way back). The controller computes
 command for the state the vehicle will have when it acts: from the estimate at t_s it
 integrates eqs. (1)–(5) — `quadctl.model.dynamics.Quadrotor`, the plant's own model, the one
 source of it — interval by interval to the target time, each interval under the motor
-command in force then (`CommandHistory`), with the translational disturbance estimated
-from the accelerometer held constant. On a clean link the newest state is the target's
-and nothing is predicted.
+command in force then (`CommandHistory`; all intervals in one call of the model's
+kernel), with the translational disturbance estimated from the accelerometer held
+constant. On a clean link the newest state is the target's and nothing is predicted.
 """
 
 from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
+
+import numpy as np
 
 from quadctl.model.dynamics import Quadrotor, state_vector
 from quadctl.params import VehicleParams
@@ -75,11 +77,11 @@ class StatePredictor:
         n = round((t - state.t) / self.period)
         if n <= 0:
             return state
+        start, dt = state.t, self.period
+        commands = np.array([history.at(start + k * dt) for k in range(n)])
         model = self.model
-        start = state.t
-        model.reset(state_vector(state), history.at(start - self.period))
-        for k in range(n):
-            model.step(history.at(start + k * self.period), ZERO3, disturbance)
+        model.reset(state_vector(state), history.at(start - dt))
+        model.run(commands, ZERO3, disturbance)
         s = model.x
         return VehicleState(
             t, (s[6], s[7], s[8]), (s[9], s[10], s[11]), (s[0], s[1], s[2]), (s[3], s[4], s[5])

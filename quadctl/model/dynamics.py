@@ -343,6 +343,13 @@ def _py_step(buf, w1, w2, w3, w4, i1, i2, i3, o1, o2, o3):
     )
 
 
+@njit(void(_VEC, float64[:, ::1], *(float64,) * 6), cache=True)
+def _py_run(buf, commands, i1, i2, i3, o1, o2, o3):
+    for k in range(commands.shape[0]):
+        c = commands[k]
+        _py_step(buf, c[0], c[1], c[2], c[3], i1, i2, i3, o1, o2, o3)
+
+
 @njit(_F4(_F4, _VEC), cache=True)
 def _py_clip(omega_cmd, P):
     out = clip(omega_cmd, P)
@@ -444,6 +451,16 @@ class Quadrotor:
         self.disturbance_inner, self.disturbance_outer = d_inner, d_outer
         _py_step(self._buf, w1, w2, w3, w4, i1, i2, i3, o1, o2, o3)
         self.t += self.dt
+
+    def run(self, omega_cmds: np.ndarray, d_inner: Vec3 = ZERO3, d_outer: Vec3 = ZERO3) -> None:
+        """`step` once per row of `omega_cmds` (float64[n, 4]), the disturbances held over
+        all n periods: one kernel call."""
+        i1, i2, i3 = d_inner
+        o1, o2, o3 = d_outer
+        self.disturbance_inner, self.disturbance_outer = d_inner, d_outer
+        _py_run(self._buf, omega_cmds, i1, i2, i3, o1, o2, o3)
+        for _ in range(len(omega_cmds)):  # as n steps would
+            self.t += self.dt
 
     def wrench_of(self, omega_cmd) -> tuple[float, float, float, float, float]:
         """The wrench of a motor command, clipped to the motor limits as `step` does."""
