@@ -1,8 +1,12 @@
-"""The metrics of SPEC §3, computed from a flight record, whole or block by block."""
+"""The metrics of SPEC §3, computed from a flight record, whole or block by block, or
+row by row inside a compiled loop (`metrics_row`, the one source of them)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 STEADY_STATE_FROM_S = 10.0
 SETTLE_FRACTION = 0.1
@@ -16,6 +20,101 @@ METRIC_KEYS = (
     "motor_saturation_s",
 )
 
+# The accumulator of the metrics, float64[M_SIZE]: rows seen; the settle threshold (10 % of
+# the first error norm) and the first z error; the settle time so far and whether the last
+# row was outside the threshold (its time then unknown); whether z has reached z^d, the
+# overshoot; Σ e² and max |e| per axis over t ≥ 10 s and the count of those rows; the
+# fastest motor command and the rows with a motor at a limit.
+M_ROWS = 0
+M_THRESHOLD = 1
+M_EZ0 = 2
+M_SETTLE = 3
+M_OUTSIDE = 4
+M_CROSSED = 5
+M_OVERSHOOT = 6
+M_SQ = 7
+M_PEAK = 10
+M_STEADY = 13
+M_OMEGA_MAX = 14
+M_SATURATED = 15
+M_SIZE = 16
+
+
+@njit(cache=True)
+def _max(a, b):
+    """np.maximum of two floats: NaN if either is."""
+    if a != a or b > a:
+        return a if a != a else b
+    return a if b == b else b
+
+
+@njit(cache=True)
+def metrics_start(M):
+    """An empty accumulator, in place."""
+    M[:] = 0.0
+    M[M_OMEGA_MAX] = -np.inf
+
+
+@njit(cache=True)
+def metrics_row(M, t, p, p_d, omega, saturated):
+    """One row of the flight into the accumulator M (in place): time t, position p, its
+    reference p^d (3 floats each), the motor command ω (4) and whether a motor was at a
+    limit. The error e = p^d − p; its norm against the settle threshold (the settle time:
+    the time of the row after the last one outside); e_z / e_z(0) ≤ 0 once z has passed
+    z^d (the overshoot: its largest excursion from that row until t = 10 s); e² and |e|
+    per axis from t = 10 s on."""
+    ex, ey, ez = p_d[0] - p[0], p_d[1] - p[1], p_d[2] - p[2]
+    norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if M[M_ROWS] == 0.0:
+        M[M_THRESHOLD], M[M_EZ0] = SETTLE_FRACTION * norm, ez
+    if norm >= M[M_THRESHOLD]:
+        M[M_OUTSIDE] = 1.0
+    elif M[M_OUTSIDE] != 0.0:
+        M[M_SETTLE], M[M_OUTSIDE] = t, 0.0
+    unsteady = t < STEADY_STATE_FROM_S - 1e-9
+    if M[M_EZ0] != 0.0:
+        signed = ez / M[M_EZ0]  # 1 at start, ≤ 0 once z has passed z^d
+        if M[M_CROSSED] == 0.0 and signed <= 0.0:
+            M[M_CROSSED] = 1.0
+            M[M_OVERSHOOT] = -signed if -signed > M[M_OVERSHOOT] else M[M_OVERSHOOT]
+        elif M[M_CROSSED] != 0.0 and unsteady and -signed > M[M_OVERSHOOT]:
+            M[M_OVERSHOOT] = -signed
+    if not unsteady:
+        e = (ex, ey, ez)
+        for i in range(3):
+            M[M_SQ + i] += e[i] * e[i]
+            M[M_PEAK + i] = _max(M[M_PEAK + i], abs(e[i]))
+        M[M_STEADY] += 1.0
+    for i in range(4):
+        M[M_OMEGA_MAX] = _max(M[M_OMEGA_MAX], omega[i])
+    if saturated:
+        M[M_SATURATED] += 1.0
+    M[M_ROWS] += 1.0
+
+
+@njit(cache=True)
+def _metrics_rows(M, t, position, position_d, omega, saturated):
+    for k in range(t.shape[0]):
+        metrics_row(M, t[k], position[k], position_d[k], omega[k], saturated[k])
+
+
+def metrics_of(M: np.ndarray, dt: float) -> dict:
+    """The metrics (`flight_metrics`' dict) of an accumulator."""
+    rows, steady = int(M[M_ROWS]), int(M[M_STEADY])
+    if steady:
+        rms = np.sqrt(M[M_SQ : M_SQ + 3] / steady).tolist()
+        peak = M[M_PEAK : M_PEAK + 3].tolist()
+    else:
+        rms = peak = None
+    return {
+        "settle_time_s": float(M[M_SETTLE]) if rows and not M[M_OUTSIDE] else None,
+        "overshoot_z": float(M[M_OVERSHOOT]),
+        "rms_error_m": rms,
+        "peak_error_m": peak,
+        "peak_motor_speed": float(M[M_OMEGA_MAX]) if rows else None,
+        "motor_saturation_s": float(int(M[M_SATURATED]) * dt),
+    }
+
 
 def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     """Settle time, z overshoot, RMS/peak error per axis after 10 s, motor use.
@@ -27,7 +126,9 @@ def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     - rms_error_m, peak_error_m: per axis [x, y, z] over t ≥ 10 s (None if shorter).
     - peak_motor_speed: rad/s; motor_saturation_s: time with any motor at a limit.
 
-    The record may come in blocks (`MetricsStream`): this is one block, the whole flight.
+    Row by row (`metrics_row`): the record may come in blocks (`MetricsStream`) or not at
+    all (a compiled loop accumulates as it flies); the result is the same. A non-finite
+    row (a diverged flight's last) makes the RMS, peak and peak motor speed NaN.
     """
     stream = MetricsStream(dt)
     stream.add(rec)
@@ -41,81 +142,20 @@ class MetricsStream:
 
     def __init__(self, dt: float | None = None) -> None:
         self.dt = dt  # the control period (s): needed by the result
-        self.rows = 0
-        self._threshold: float | None = None  # 10 % of the first error norm
-        self._ez0: float | None = None  # the first z error
-        self._last_outside: int | None = None  # the last row outside the settle threshold
-        self._settle: float | None = 0.0  # t of the row after it (None: not known yet)
-        self._crossed: int | None = None  # the row where z first reached z^d
-        self._overshoot = 0.0
-        self._sq = np.zeros(3)  # Σ e² over t ≥ 10 s
-        self._peak = np.zeros(3)
-        self._steady = 0
-        self._omega_max = -np.inf
-        self._saturated = 0
+        self._M = np.empty(M_SIZE)
+        metrics_start(self._M)
+
+    @property
+    def rows(self) -> int:
+        return int(self._M[M_ROWS])
 
     def add(self, rec: dict[str, np.ndarray]) -> None:
-        t = rec["t"]
-        if not len(t):
-            return
-        err = rec["position_d"] - rec["position"]
-        norm = np.linalg.norm(err, axis=1)
-        if self._threshold is None:
-            self._threshold, self._ez0 = SETTLE_FRACTION * norm[0], float(err[0, 2])
-        self._settling(t, norm)
-        unsteady = t < STEADY_STATE_FROM_S - 1e-9
-        self._overshooting(err[:, 2], unsteady)
-        steady = err[~unsteady]
-        if len(steady):
-            self._sq += np.sum(steady * steady, axis=0)
-            self._peak = np.maximum(self._peak, np.abs(steady).max(axis=0))
-            self._steady += len(steady)
-        self._omega_max = max(self._omega_max, float(rec["omega"].max()))
-        self._saturated += int(rec["saturated"].sum())
-        self.rows += len(t)
-
-    def _settling(self, t: np.ndarray, norm: np.ndarray) -> None:
-        """The settle time: the time of the row after the last one outside the threshold."""
-        if self._settle is None:  # the previous block ended outside: this block's first row
-            self._settle = float(t[0])
-        outside = np.nonzero(norm >= self._threshold)[0]
-        if len(outside):
-            k = int(outside[-1])
-            self._last_outside = self.rows + k
-            self._settle = float(t[k + 1]) if k + 1 < len(t) else None
-
-    def _overshooting(self, ez: np.ndarray, unsteady: np.ndarray) -> None:
-        """The largest excursion past z^d from the first crossing until t = 10 s (the
-        crossing row itself counts even if later)."""
-        if self._ez0 == 0.0:
-            return
-        signed = ez / self._ez0  # 1 at start, ≤ 0 once z has passed z^d
-        start = 0
-        if self._crossed is None:
-            crossed = np.nonzero(signed <= 0.0)[0]
-            if not len(crossed):
-                return
-            start = int(crossed[0])
-            self._crossed = self.rows + start
-            self._overshoot = max(self._overshoot, -float(signed[start]))
-        window = signed[start:][unsteady[start:]]
-        if len(window):
-            self._overshoot = max(self._overshoot, -float(window.min()))
+        if len(rec["t"]):
+            _metrics_rows(self._M, rec["t"], rec["position"], rec["position_d"], rec["omega"],
+                          rec["saturated"])  # fmt: skip
 
     def result(self) -> dict:
-        if self._steady:
-            rms = np.sqrt(self._sq / self._steady).tolist()
-            peak = self._peak.tolist()
-        else:
-            rms = peak = None
-        return {
-            "settle_time_s": self._settle if self.rows else None,
-            "overshoot_z": self._overshoot,
-            "rms_error_m": rms,
-            "peak_error_m": peak,
-            "peak_motor_speed": self._omega_max if self.rows else None,
-            "motor_saturation_s": float(self._saturated * self.dt),
-        }
+        return metrics_of(self._M, self.dt)
 
 
 def _fmt(value, unit: str = "", digits: int = 3) -> str:

@@ -8,7 +8,7 @@ law's frame kernel (`LAW_KERNELS[kind]`, the kernel the law's shell calls in its
 on the shell's own frame), the model's `step`, the helix's `helix_kernel`. What the kernel
 cannot draw bit for bit comes from Python, a chunk at a time, from the same seeded
 streams in the same order: the disturbances (`samples(n)`, the values of n `sample()`
-calls) and the sensor's noise (`_Sensor.noise(n)`). The kernel writes the rows of the
+calls) and the sensor's noise (`Sensor.noise(n)`). The kernel writes the rows of the
 record in its column order (`quadctl.record.COLUMNS`) straight into the Recorder's array,
 so the record, the metrics and `diverged` are those of the step-by-step loop over the
 shells, to the last bit (tests/unit/test_offline_kernel.py, tests/unit/test_golden.py).
@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import boolean, float64, int64, njit, types
+from numba import boolean, float64, int64, njit, types, void
 
 from quadctl.control import CascadedController
 from quadctl.control.cascade import cascade_frame
@@ -55,6 +55,7 @@ from quadctl.control.vectors import (
     R_POS,
     R_VEL,
     R_YAW,
+    STATE_VEC_SIZE,
     X_ATT,
     X_POS,
     X_RATES,
@@ -63,7 +64,7 @@ from quadctl.control.vectors import (
     FramedLaw,
     entry_point,
 )
-from quadctl.metrics import flight_metrics
+from quadctl.metrics import M_SIZE, flight_metrics, metrics_of, metrics_row, metrics_start
 from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import STEP_WORK_SIZE, Quadrotor, step
 from quadctl.params import Gains, VehicleParams
@@ -112,7 +113,7 @@ class Sensing:
 PERFECT = Sensing()
 
 
-class _Sensor:
+class Sensor:
     """The state the controller is given: the true one `delay_steps` periods old (the
     first state until then), with noise added; the reference stays the flight's time."""
 
@@ -189,19 +190,26 @@ def fly_offline(
         settings.scenario, dt, settings.seed, settings.disturbance_amplitude,
         settings.disturbance_correlation,
     )  # fmt: skip
-    sense = None if sensing == PERFECT else _Sensor(sensing)
+    sense = None if sensing == PERFECT else Sensor(sensing)
     path = Helix()
     recorder = Recorder()
     steps = round(settings.duration / dt)
     state = plant.state()
     controller.reset(state, path.sample(state.t))
     kind = law_kind(controller)
-    fly = fly_stepwise if kind is None else _fly_compiled
     start = time.perf_counter()
-    diverged = fly(controller, kind, plant, disturbance, sense, path, recorder, steps,
-                   settings.duration, progress)  # fmt: skip
-    wall = time.perf_counter() - start
-    metrics = flight_metrics(recorder.arrays(), dt)
+    if kind is None:
+        diverged = fly_stepwise(controller, kind, plant, disturbance, sense, path, recorder,
+                                steps, settings.duration, progress)  # fmt: skip
+        wall = time.perf_counter() - start
+        metrics = flight_metrics(recorder.arrays(), dt)
+    else:
+        M = np.empty(M_SIZE)
+        metrics_start(M)
+        diverged = _fly_compiled(controller, kind, plant, disturbance, sense, path, recorder,
+                                 steps, settings.duration, progress, M)  # fmt: skip
+        wall = time.perf_counter() - start
+        metrics = metrics_of(M, dt)
     metrics["wall_time_s"] = wall
     metrics["realtime_factor"] = settings.duration / wall if wall > 0 else None
     return RunResult(metrics, recorder, wall, diverged)
@@ -225,9 +233,10 @@ def law_kind(law) -> int | None:
 
 
 def _fly_compiled(controller, kind, plant, disturbance, sense, path, recorder, steps,
-                  duration, progress) -> bool:  # fmt: skip
+                  duration, progress, M) -> bool:  # fmt: skip
     """`fly_chunk` a simulated second a call, into the recorder's own rows (a record of
-    `steps` rows, cut to those flown); whether the run diverged."""
+    `steps` rows, cut to those flown) and the metrics' accumulator M; whether the run
+    diverged."""
     dt = plant.dt
     per_second = max(1, round(1.0 / dt))
     frame = controller.frame.array
@@ -237,17 +246,19 @@ def _fly_compiled(controller, kind, plant, disturbance, sense, path, recorder, s
     work = np.zeros(STEP_WORK_SIZE)
     origin = np.array((path.t0, *path.origin))
     delay = 0 if sense is None else sense.sensing.delay_steps
+    past = np.zeros((delay + 1, STATE_VEC_SIZE))
+    noisy = sense is not None and sense.sensing.noisy
     data = recorder._data = array("d", _ZERO) * (steps * ROW_SIZE)
     rows = np.frombuffer(data).reshape(steps, ROW_SIZE)  # the kernel writes the record
     t, done, diverged = plant.t, 0, False
     while done < steps and not diverged:
         end = min(steps, done + per_second)
         m = end - done
-        noise = _NO_NOISE if sense is None else sense.noise(m)
+        noise = sense.noise(m) if noisy else _NO_NOISE
         done, t, diverged = _fly_chunk(
             kind, frame, x, omega, support, work, plant.P, plant.ground.G, dt,
-            plant.substeps, origin, disturbance.samples(m), noise, rows, done, end, delay,
-            _LIMIT, t,
+            plant.substeps, origin, disturbance.samples(m), noise, noisy, rows, past, M,
+            done, end, delay, _LIMIT, t,
         )  # fmt: skip
         if progress is not None and not diverged and done % per_second == 0:
             progress(t, duration)
@@ -313,81 +324,86 @@ _VEC = float64[::1]
 _ROWS = float64[:, ::1]
 
 
+@njit(cache=True)
+def _record_row(row, now, pd, vd, out, saturated):
+    """A step's row of the record (record.COLUMNS): the true state `now` (state-vector
+    layout), the reference, the law's output."""
+    row[C_T] = now[X_T]
+    for j in range(3):
+        row[C_POS + j] = now[X_POS + j]
+        row[C_VEL + j] = now[X_VEL + j]
+        row[C_ATT + j] = now[X_ATT + j]
+        row[C_RATES + j] = now[X_RATES + j]
+        row[C_POS_D + j] = pd[j]
+        row[C_VEL_D + j] = vd[j]
+        row[C_ATT_D + j] = out[O_ETA_D + j]
+        row[C_TORQUE + j] = out[O_TORQUE + j]
+        row[C_SURFACE + j] = out[O_SURFACE + j]
+        row[C_RATE_ERROR + j] = out[O_RATE_ERROR + j]
+        row[C_D_OUTER + j] = out[O_D_OUTER + j]
+        row[C_D_INNER + j] = out[O_D_INNER + j]
+    row[C_THRUST] = out[O_THRUST]
+    for j in range(4):
+        row[C_OMEGA + j] = out[O_OMEGA + j]
+    row[C_SATURATED] = 1.0 if saturated else 0.0
+
+
 @njit(
     types.Tuple((int64, float64, boolean))(
         int64, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, _VEC, float64, int64, _VEC, _ROWS, _ROWS,
-        _ROWS, int64, int64, int64, float64, float64,
+        boolean, _ROWS, _ROWS, _VEC, int64, int64, int64, float64, float64,
     ),
     cache=True,
 )  # fmt: skip
 def fly_chunk(kind, frame, x, omega, support, work, P, G, dt, substeps, origin, disturbance,
-              noise, rows, first, end, delay, limit, t):  # fmt: skip
+              noise, noisy, rows, past, M, first, end, delay, limit, t):  # fmt: skip
     """Steps `first` .. `end` − 1 of a flight from time `t`; (the steps done, the time
     after them, whether the run diverged).
 
-    Per step: the true state (x, the model's X, at t) and the helix (`helix_kernel`, origin
-    [t0, ox, oy, oz]) into row `rows[k]` (record.COLUMNS); the state the law sees, that of
-    row max(0, k − delay) plus `noise[k − first]` (no noise: `noise` has no rows), and the
-    reference into the frame; the law (its frame kernel, LAW_KERNELS[kind]); its output into
-    the row; then, unless ‖p^d − p‖² ≥ `limit` or is NaN (diverged: it stops there, its
-    row written), the model's `step` under the command and the disturbance row
+    Per step: the true state (x, the model's X, at t) into `past` (a ring of the last
+    `delay` + 1 states, state-vector layout: row k mod its length), the helix
+    (`helix_kernel`, origin [t0, ox, oy, oz]); the state the law sees, that of step
+    max(0, k − delay) plus `noise[k − first]` when `noisy`, and the reference into the
+    frame; the law (its frame kernel, LAW_KERNELS[kind]); the step into the metrics'
+    accumulator M (`metrics_row`) and, when `rows` has rows, into `rows[k]`
+    (record.COLUMNS); then, unless ‖p^d − p‖² ≥ `limit` or is NaN (diverged: it stops
+    there, its row counted), the model's `step` under the command and the disturbance row
     [Δf_I, Δf_o] `disturbance[k − first]`, and t += dt.
     """
     sv = frame[F_STATE:F_REF]
     rv = frame[F_REF:F_OUT]
     out = frame[F_OUT:F_LAW]
-    t0 = origin[0]
-    ox = origin[1]
-    oy = origin[2]
-    oz = origin[3]
-    noisy = noise.shape[0] > 0
+    record = rows.shape[0] > 0
+    ring = past.shape[0]
     for k in range(first, end):
-        rows[k, C_T] = t
-        for j in range(3):
-            rows[k, C_POS + j] = x[X_POS + j]
-            rows[k, C_VEL + j] = x[X_VEL + j]
-            rows[k, C_ATT + j] = x[X_ATT + j]
-            rows[k, C_RATES + j] = x[X_RATES + j]
-        pd, vd, ad, yaw = helix_kernel(t - t0, ox, oy, oz)
+        now = past[k % ring]
+        now[:X_T] = x[:X_T]
+        now[X_T] = t
+        pd, vd, ad, yaw = helix_kernel(t - origin[0], origin[1], origin[2], origin[3])
         for j in range(3):
             rv[R_POS + j] = pd[j]
             rv[R_VEL + j] = vd[j]
             rv[R_ACC + j] = ad[j]
-            rows[k, C_POS_D + j] = pd[j]
-            rows[k, C_VEL_D + j] = vd[j]
         rv[R_YAW] = yaw
-        seen = k - delay if k >= delay else 0
-        sv[X_T] = rows[seen, C_T]
-        if noisy:
+        seen = past[(k - delay) % ring] if k >= delay else past[0]
+        sv[:] = seen
+        if noisy:  # noise columns: position, velocity, attitude, rates
             n = k - first
             for j in range(3):
-                sv[X_POS + j] = rows[seen, C_POS + j] + noise[n, j]
-                sv[X_VEL + j] = rows[seen, C_VEL + j] + noise[n, 3 + j]
-                sv[X_ATT + j] = rows[seen, C_ATT + j] + noise[n, 6 + j]
-                sv[X_RATES + j] = rows[seen, C_RATES + j] + noise[n, 9 + j]
-        else:
-            for j in range(3):
-                sv[X_POS + j] = rows[seen, C_POS + j]
-                sv[X_VEL + j] = rows[seen, C_VEL + j]
-                sv[X_ATT + j] = rows[seen, C_ATT + j]
-                sv[X_RATES + j] = rows[seen, C_RATES + j]
+                sv[X_POS + j] += noise[n, j]
+                sv[X_VEL + j] += noise[n, 3 + j]
+                sv[X_ATT + j] += noise[n, 6 + j]
+                sv[X_RATES + j] += noise[n, 9 + j]
         if kind == 0:
             cascade_frame(frame)
         elif kind == 1:
             pid_frame(frame)
         else:
             se3_frame(frame)
-        for j in range(3):
-            rows[k, C_ATT_D + j] = out[O_ETA_D + j]
-            rows[k, C_TORQUE + j] = out[O_TORQUE + j]
-            rows[k, C_SURFACE + j] = out[O_SURFACE + j]
-            rows[k, C_RATE_ERROR + j] = out[O_RATE_ERROR + j]
-            rows[k, C_D_OUTER + j] = out[O_D_OUTER + j]
-            rows[k, C_D_INNER + j] = out[O_D_INNER + j]
-        rows[k, C_THRUST] = out[O_THRUST]
-        for j in range(4):
-            rows[k, C_OMEGA + j] = out[O_OMEGA + j]
-        rows[k, C_SATURATED] = 1.0 if out[O_SATURATED] != 0.0 else 0.0
+        saturated = out[O_SATURATED] != 0.0
+        metrics_row(M, t, x[X_POS : X_POS + 3], pd, out[O_OMEGA : O_OMEGA + 4], saturated)
+        if record:
+            _record_row(rows[k], now, pd, vd, out, saturated)
         e0 = pd[0] - x[X_POS]
         e1 = pd[1] - x[X_POS + 1]
         e2 = pd[2] - x[X_POS + 2]
@@ -403,3 +419,30 @@ def fly_chunk(kind, frame, x, omega, support, work, P, G, dt, substeps, origin, 
 
 
 _fly_chunk = entry_point(fly_chunk)  # its compiled code, called without type dispatch
+
+
+@njit(
+    void(int64, _ROWS, _ROWS, _ROWS, _ROWS, _ROWS, _ROWS, _ROWS, float64, int64, _VEC,
+         float64[:, :, ::1], float64[:, :, ::1], boolean[::1], float64[:, :, ::1], int64[::1],
+         _ROWS, int64[::1], _VEC, boolean[::1], int64, float64),
+    cache=True,
+)  # fmt: skip
+def fly_block(kind, frames, xs, omegas, supports, works, Ps, Gs, dt, substeps, origin,
+              disturbances, noises, noisy, pasts, delays, Ms, done, ts, diverged, end,
+              limit):  # fmt: skip
+    """A block of runs of one law (`kind`), each its own row of every array, stepped
+    together from their `done` steps (the same for all that fly) to `end`: `fly_chunk`
+    per run that has not diverged, with no record, its metrics into its row of Ms.
+    Per run r: its law's frame, state, motors, ground support, scratch, packed vehicle
+    and ground (`pack_vehicle`, `pack_ground`), disturbance rows, sensor noise (`noisy`),
+    the ring of its past states (the first delays[r] + 1 rows of pasts[r]); `done`, `ts`
+    and `diverged` advance in place."""
+    no_rows = np.zeros((0, ROW_SIZE))
+    for r in range(frames.shape[0]):
+        if diverged[r]:
+            continue
+        done[r], ts[r], diverged[r] = fly_chunk(
+            kind, frames[r], xs[r], omegas[r], supports[r], works[r], Ps[r], Gs[r], dt,
+            substeps, origin, disturbances[r], noises[r], noisy[r], no_rows,
+            pasts[r, : delays[r] + 1], Ms[r], done[r], end, delays[r], limit, ts[r],
+        )  # fmt: skip

@@ -1,5 +1,6 @@
 """The metrics of a record that arrives block by block (a daemon's, as it flies) equal
-the metrics of the whole record, however it is cut."""
+the metrics of the whole record, however it is cut: to the last bit, as they are
+accumulated row by row (`metrics_row`, which a compiled loop calls as it flies)."""
 
 from __future__ import annotations
 
@@ -30,8 +31,7 @@ def in_blocks(rec: dict, cuts) -> dict:
 
 
 def close(a: dict, b: dict) -> bool:
-    return all(np.allclose(a[k], b[k], rtol=1e-12, atol=0) if a[k] is not None else b[k] is None
-               for k in a)  # fmt: skip
+    return a == b  # bit for bit
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -61,3 +61,16 @@ def test_a_flight_that_never_settles():
            "omega": np.full((100, 4), 500.0), "saturated": np.zeros(100, bool)}  # fmt: skip
     assert flight_metrics(rec, DT)["settle_time_s"] is None
     assert in_blocks(rec, [50, 99])["settle_time_s"] is None
+
+
+def test_a_non_finite_row_makes_the_steady_figures_nan_and_stops_nothing_else(flown):
+    """A diverged flight's last row (NaN): RMS, peak and the peak motor speed NaN, the
+    rest as before it."""
+    rec = {k: v.copy() for k, v in flown.items()}
+    rec["position"][-1] = np.nan
+    rec["omega"][-1] = np.nan
+    m, before = flight_metrics(rec, DT), flight_metrics({k: v[:-1] for k, v in flown.items()}, DT)
+    assert all(np.isnan(m["rms_error_m"])) and all(np.isnan(m["peak_error_m"]))
+    assert np.isnan(m["peak_motor_speed"])
+    assert m["overshoot_z"] == before["overshoot_z"]
+    assert m["motor_saturation_s"] == before["motor_saturation_s"]

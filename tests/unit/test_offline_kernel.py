@@ -2,7 +2,7 @@
 law, model, sensing and recording in one kernel a simulated second a call, and its record
 must be, column for column and to the last bit, that of the step-by-step loop over the
 shells written out below (`reference_flight`: the helix sampled by `Helix`, the law's
-`step`, `Quadrotor.step` under `sample()`'s disturbances, the `_Sensor`, `Recorder.append`)
+`step`, `Quadrotor.step` under `sample()`'s disturbances, the `Sensor`, `Recorder.append`)
 — every law, scenarios I–III, a dispersed plant, noisy and delayed sensing, a diverging
 run, and the progress it reports. Its parts likewise: the disturbances' `samples(n)`, the
 sensor's `noise(n)` and the compiled helix against what they batch."""
@@ -24,7 +24,7 @@ from quadctl.offline.simulate import (
     PERFECT,
     RunSettings,
     Sensing,
-    _Sensor,
+    Sensor,
     fly_offline,
     law_kind,
 )
@@ -53,7 +53,7 @@ def reference_flight(law, settings, plant_vehicle=None, sensing=PERFECT, progres
     disturbance = for_scenario(settings.scenario, dt, settings.seed,
                                settings.disturbance_amplitude,
                                settings.disturbance_correlation)  # fmt: skip
-    sense = None if sensing == PERFECT else _Sensor(sensing)
+    sense = None if sensing == PERFECT else Sensor(sensing)
     path = Helix()
     recorder = Recorder()
     state = plant.state()
@@ -239,7 +239,7 @@ def test_samples_are_the_samples_sample_gives(make):
 
 def test_the_sensor_noise_is_the_noise_it_adds():
     states = [Quadrotor(VEHICLE, 0.002).state()] * 40
-    one, batched = _Sensor(SENSING), _Sensor(SENSING)
+    one, batched = Sensor(SENSING), Sensor(SENSING)
     seen = [one(s) for s in states]
     noise = np.concatenate([batched.noise(15), batched.noise(25)])
     s = states[0]
@@ -249,7 +249,7 @@ def test_the_sensor_noise_is_the_noise_it_adds():
         assert p.velocity == tuple(a + b for a, b in zip(s.velocity, n[3:6], strict=True))
         assert p.attitude == tuple(a + b for a, b in zip(s.attitude, n[6:9], strict=True))
         assert p.rates == tuple(a + b for a, b in zip(s.rates, n[9:12], strict=True))
-    assert _Sensor(Sensing(delay_steps=2)).noise(10).shape == (0, 12)
+    assert Sensor(Sensing(delay_steps=2)).noise(10).shape == (0, 12)
 
 
 def test_the_compiled_helix_is_the_helix():
