@@ -1,5 +1,7 @@
-"""Running a campaign: each run flown alone (`fly_run`, pure of I/O but for its result),
-on a local process pool or a Ray cluster, rows written to `runs.csv` as runs finish.
+"""Running a campaign: runs flown in blocks (`fly_runs`, `quadctl.campaign.batch`; pure of
+I/O but for their rows), a task of blocks at a time on a local process pool or a Ray
+cluster, rows written to `runs.csv` as tasks finish; `fly_run` flies one run alone (a block
+of one: the same row).
 
 A row: `gains`, `run`, the drawn values, the metrics of `simulate --json` flattened per
 axis (`peak_error_m_x` ...; not the wall time, which is no property of the run),
@@ -26,14 +28,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from quadctl.campaign.spec import DISPERSIONS, CampaignSpec, dispersed_vehicle, load_spec
+from quadctl.campaign.batch import BLOCK, fly_block, run_setup
+from quadctl.campaign.spec import DISPERSIONS, CampaignSpec, load_spec
 from quadctl.metrics import METRIC_KEYS
-from quadctl.offline.simulate import RunSettings, Sensing, fly_offline
 from quadctl.params import load_vehicle
 
 RUNS_FILE = "runs.csv"
 SPEC_FILE = "campaign.json"  # the spec's fingerprint: a DIR holds one campaign's runs
-CHUNK = 4  # runs per task: fewer round trips to the workers
 
 
 class CampaignError(Exception):
@@ -84,34 +85,33 @@ def _nominal(path: str | None):
 
 
 def fly_run(spec_path: str, gains: str, index: int) -> dict[str, str]:
-    """Run `index` of the spec under gain set `gains`: its row (strings, as in the CSV)."""
+    """Run `index` of the spec under gain set `gains`: its row (strings, as in the CSV),
+    flown as a block of one."""
+    return fly_runs(spec_path, [(gains, index)])[0]
+
+
+def fly_runs(spec_path: str, work: list[tuple[str, int]]) -> list[dict[str, str]]:
+    """The rows of (gain set, run) pairs: the runs of each gain set flown together in
+    blocks of at most BLOCK (`quadctl.campaign.batch`), in the order of `work`."""
     spec = _spec(spec_path)
     nominal = _nominal(None)
-    drawn = spec.draw(index, nominal)
-    seconds = drawn.get("state_delay", 0.0)
-    law = spec.law_of(gains, nominal)
-    dt = law.dt
-    sensing = Sensing(
-        position_noise=drawn.get("position_noise", 0.0),
-        velocity_noise=drawn.get("velocity_noise", 0.0),
-        attitude_noise=drawn.get("attitude_noise", 0.0),
-        rate_noise=drawn.get("rate_noise", 0.0),
-        delay_steps=max(0, round(seconds / dt)),
-        seed=int(drawn["sensor_seed"]),
-    )
-    settings = RunSettings(
-        scenario=spec.scenario,
-        seed=int(drawn["disturbance_seed"]),
-        duration=spec.duration,
-        substeps=spec.substeps,
-        disturbance_amplitude=drawn.get("disturbance_amplitude", 1.0),
-        disturbance_correlation=drawn.get("disturbance_correlation", 1.0),
-    )
-    result = fly_offline(
-        nominal, None, settings, plant_vehicle=dispersed_vehicle(nominal, drawn),
-        sensing=sensing, law=law,
-    )  # fmt: skip
-    m = result.metrics
+    rows: dict[tuple[str, int], dict[str, str]] = {}
+    by_gains: dict[str, list[int]] = {}
+    for gains, index in work:
+        by_gains.setdefault(gains, []).append(index)
+    for gains, indices in by_gains.items():
+        dt = spec.law_of(gains, nominal).dt
+        for k in range(0, len(indices), BLOCK):
+            block = indices[k : k + BLOCK]
+            drawn = [spec.draw(i, nominal) for i in block]
+            setups = [run_setup(spec, nominal, d, dt) for d in drawn]
+            flown = fly_block(spec, gains, nominal, setups)
+            for i, d, (metrics, diverged) in zip(block, drawn, flown, strict=True):
+                rows[(gains, i)] = _row(spec, gains, i, d, metrics, diverged)
+    return [rows[pair] for pair in work]
+
+
+def _row(spec: CampaignSpec, gains: str, index: int, drawn: dict, m: dict, diverged: bool):
     row: dict = {"gains": gains, "run": index}
     for key in drawn_columns(spec):
         row[key] = drawn[key]
@@ -122,8 +122,8 @@ def fly_run(spec_path: str, gains: str, index: int) -> dict[str, str]:
                 row[f"{key}_{a}"] = v
         else:
             row[key] = m[key]
-    row["diverged"] = result.diverged
-    row["passed"] = passes(spec, m, result.diverged)
+    row["diverged"] = diverged
+    row["passed"] = passes(spec, m, diverged)
     return {k: _text(v) for k, v in row.items()}
 
 
@@ -137,11 +137,6 @@ def passes(spec: CampaignSpec, metrics: dict, diverged: bool) -> bool:
     limit = spec.criteria.settle_time_max
     settle = metrics["settle_time_s"]
     return limit is None or (settle is not None and settle <= limit)
-
-
-def fly_chunk(spec_path: str, work: list[tuple[str, int]]) -> list[dict[str, str]]:
-    """Several runs in one task (a worker's unit)."""
-    return [fly_run(spec_path, gains, index) for gains, index in work]
 
 
 def fingerprint(spec: CampaignSpec) -> str:
@@ -234,32 +229,58 @@ class Executor:
     workers: int = 0
     ray: str | None = None
 
+    @property
+    def cpus(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
     def run(self, spec_path: str, work: list[tuple[str, int]]) -> Iterator[list[dict[str, str]]]:
-        chunks = [work[k : k + CHUNK] for k in range(0, len(work), CHUNK)]
+        size = task_size(work, self.cpus)
+        chunks = [work[k : k + size] for k in range(0, len(work), size)]
         if not chunks:
             return iter(())
         if self.ray is not None:
             return _on_ray(self, spec_path, chunks)
-        return _on_pool(self.workers or os.cpu_count() or 1, spec_path, chunks)
+        return _on_pool(self.cpus, spec_path, chunks)
+
+
+def task_size(work: list[tuple[str, int]], cpus: int) -> int:
+    """Runs per task: a block (BLOCK runs) of every gain set in the work, but no more than
+    gives each CPU two tasks (a small campaign still uses them all)."""
+    gain_sets = len({gains for gains, _ in work}) or 1
+    return max(1, min(BLOCK * gain_sets, math.ceil(len(work) / (2 * cpus))))
 
 
 def _on_pool(workers: int, spec_path: str, chunks) -> Iterator[list[dict[str, str]]]:
     import concurrent.futures as cf
-    import multiprocessing
 
     if workers == 1:  # no pool: the same function in this process
         for chunk in chunks:
-            yield fly_chunk(spec_path, chunk)
+            yield fly_runs(spec_path, chunk)
         return
-    context = multiprocessing.get_context("forkserver")
-    with cf.ProcessPoolExecutor(workers, mp_context=context) as pool:
-        pending = [pool.submit(fly_chunk, spec_path, chunk) for chunk in chunks]
-        try:
-            for done in cf.as_completed(pending):
-                yield done.result()
-        finally:
-            for f in pending:
-                f.cancel()
+    pool = _pool(workers)
+    pending = [pool.submit(fly_runs, spec_path, chunk) for chunk in chunks]
+    try:
+        for done in cf.as_completed(pending):
+            yield done.result()
+    except cf.process.BrokenProcessPool:
+        _pool.cache_clear()  # a worker died: the next campaign gets a new pool
+        raise
+    finally:
+        for f in pending:
+            f.cancel()
+
+
+@lru_cache(maxsize=1)
+def _pool(workers: int):
+    """The process pool of this process's campaigns (a tune session's trials share it and
+    its workers' loaded kernels), shut down at exit."""
+    import atexit
+    import concurrent.futures as cf
+    import multiprocessing
+
+    pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+    atexit.register(pool.shutdown, cancel_futures=True)
+    return pool
 
 
 def _on_ray(executor: Executor, spec_path: str, chunks) -> Iterator[list[dict[str, str]]]:
@@ -269,11 +290,9 @@ def _on_ray(executor: Executor, spec_path: str, chunks) -> Iterator[list[dict[st
         raise CampaignError(
             "--ray needs Ray: pip install -e '.[cluster]' (or pip install 'ray[default]')"
         ) from None
-    started = False
-    if not ray.is_initialized():
+    if not ray.is_initialized():  # kept for this process's later campaigns (tune trials)
         if executor.ray == "local":
-            ray.init(num_cpus=executor.workers or os.cpu_count(), include_dashboard=False,
-                     log_to_driver=False)  # fmt: skip
+            ray.init(num_cpus=executor.cpus, include_dashboard=False, log_to_driver=False)
         else:
             try:
                 ray.init(address=executor.ray, log_to_driver=False)
@@ -281,16 +300,15 @@ def _on_ray(executor: Executor, spec_path: str, chunks) -> Iterator[list[dict[st
                 raise CampaignError(
                     f"--ray {executor.ray}: cannot join the cluster: {exc}"
                 ) from None
-        started = True
+    task = ray.remote(fly_runs)
+    pending = [task.remote(spec_path, chunk) for chunk in chunks]
     try:
-        task = ray.remote(fly_chunk)
-        pending = [task.remote(spec_path, chunk) for chunk in chunks]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
     finally:
-        if started:
-            ray.shutdown()
+        for ref in pending:
+            ray.cancel(ref)
 
 
 # --- a campaign ----------------------------------------------------------------------------
@@ -329,6 +347,10 @@ def run_campaign(
         skipped = total - len(work)
         if say is not None and skipped:
             say(f"campaign: {skipped} of {total} runs already in {table.path}: skipped")
+        if say is not None and work:
+            say(f"campaign: {len(work)} runs in tasks of {task_size(work, executor.cpus)}, "
+                f"flown in blocks of up to {BLOCK} runs a compiled call, on {executor.cpus} "
+                f"{'Ray CPUs' if executor.ray else 'local workers'}")  # fmt: skip
         started = time.perf_counter()
         last = 0.0
         done = skipped

@@ -2,13 +2,14 @@
 
 ```toml
 [tune]
-trials = 40                 # trials of a session (--trials overrides)
-runs = 50                   # runs of the campaign per trial (its first ones; default all)
+trials = 64                 # trials of a session (--trials overrides; default 64)
+runs = 500                  # runs of the campaign per trial (its first ones; default 500)
 sampler = "tpe"             # or "cmaes"
 base = "tuned"              # the gain set whose other values the trials keep: any law's
                             # ("tuned", "pid", "se3", "pid:FILE"); the search, its gains
 objective = "p95:peak_error_m"   # pXX or max of a summary metric, minimised
-min_success_rate = 0.99     # below it a trial is penalised by its shortfall
+min_success_rate = 0.99     # a trial whose success rate's Wilson 95 % lower bound is below
+                            # it is penalised by the shortfall
 [tune.search]               # gain = [low, high] (a vector gain: its three axes alike)
 beta_outer = [0.0, 1.0]
 boundary_outer = [0.001, 0.2]
@@ -40,6 +41,11 @@ TUNE_KEYS = ("trials", "runs", "sampler", "base", "objective", "min_success_rate
 SAMPLERS = ("tpe", "cmaes")
 STATISTICS = ("p50", "p95", "p99", "max")
 PENALTY = 1000.0  # objective added per unit of success rate short of the minimum
+#: The default budget: enough vehicles a trial that a 99 % floor is judged on its Wilson
+#: lower bound (500 runs, 5 failures: 97.7 %; 0 failures: 99.2 %), and trials enough for
+#: TPE to leave its random start-up (10 trials) well behind.
+DEFAULT_TRIALS = 64
+DEFAULT_RUNS = 500
 STUDY = "quadctl-tune"
 
 
@@ -98,8 +104,8 @@ def tune_spec(spec: CampaignSpec) -> TuneSpec:
         if not ok or not bounds[0] < bounds[1]:
             raise TuneError(f"{where}.search.{name}: expected [low, high] with low < high")
         space[name] = (float(bounds[0]), float(bounds[1]))
-    runs = t.get("runs", spec.runs)
-    trials = t.get("trials", 20)
+    runs = t.get("runs", min(DEFAULT_RUNS, spec.runs))
+    trials = t.get("trials", DEFAULT_TRIALS)
     for key, value in (("runs", runs), ("trials", trials)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise TuneError(f"{where}.{key}: expected an integer >= 1, got {value!r}")
@@ -141,14 +147,16 @@ def _trial_gains(base, values: dict[str, float]):
 
 
 def objective_value(summary: dict, gains_name: str, t: TuneSpec) -> tuple[float, float, float]:
-    """(objective, statistic, success rate) of one trial's campaign."""
+    """(objective, statistic, success rate) of one trial's campaign. The success rate
+    judged against the floor is the Wilson 95 % lower bound of the passed share, not the
+    share itself: a trial of n vehicles passes a floor r only if it has shown it."""
     s = summary["gain_sets"][gains_name]
     stats = s["metrics"].get(t.metric)
     if t.metric not in s["metrics"]:
         raise TuneError(f"tune.objective: unknown metric {t.metric!r} "
                         f"(known: {', '.join(s['metrics'])})")  # fmt: skip
     value = math.inf if stats is None else stats[t.statistic]
-    rate = s["success_rate"]
+    rate = s["success_ci95"][0]
     shortfall = max(0.0, t.min_success_rate - rate)
     objective = value + PENALTY * shortfall if math.isfinite(value) else PENALTY * (1 + shortfall)
     return objective, value, rate
@@ -184,11 +192,11 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
                             runs=t.runs)  # fmt: skip
         objective, value, rate = objective_value(summarise(trial_spec, rows), name, t)
         trial.set_user_attr("statistic", value)
-        trial.set_user_attr("success_rate", rate)
+        trial.set_user_attr("success_lower_bound", rate)  # Wilson 95 %
         trial.set_user_attr("gains_file", name)
         print(
-            f"tune: trial {trial.number}: {t.statistic} {t.metric} {value:.6g}, success "
-            f"{100 * rate:.1f} % -> objective {objective:.6g}",
+            f"tune: trial {trial.number}: {t.statistic} {t.metric} {value:.6g}, success ≥ "
+            f"{100 * rate:.2f} % (Wilson 95 %) -> objective {objective:.6g}",
             file=sys.stderr,
             flush=True,
         )
@@ -203,8 +211,8 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
     done = [tr for tr in study.trials if tr.state == optuna.trial.TrialState.COMPLETE]
     text = (
         f"tune: {len(done)} trials in {out / 'study.sqlite3'}; best: trial {best.number}, "
-        f"{t.statistic} {t.metric} {best.user_attrs['statistic']:.6g}, success "
-        f"{100 * best.user_attrs['success_rate']:.1f} %, gains "
+        f"{t.statistic} {t.metric} {best.user_attrs['statistic']:.6g}, success ≥ "
+        f"{100 * best.user_attrs['success_lower_bound']:.2f} % (Wilson 95 %), gains "
         + ", ".join(f"{k} = {v:.6g}" for k, v in best.params.items())
         + f"; written to {best_file}"
     )
@@ -213,7 +221,7 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
         "best_trial": best.number,
         "objective": best.value,
         "statistic": best.user_attrs["statistic"],
-        "success_rate": best.user_attrs["success_rate"],
+        "success_lower_bound": best.user_attrs["success_lower_bound"],
         "params": best.params,
         "best_gains": str(best_file),
         "text": text,

@@ -18,7 +18,7 @@ from sitl_harness import CLI
 from quadctl.campaign.runner import fly_run
 from quadctl.campaign.spec import dispersed_vehicle, load_spec
 from quadctl.campaign.summary import wilson
-from quadctl.offline.simulate import RunSettings, Sensing, _Sensor, fly_offline
+from quadctl.offline.simulate import RunSettings, Sensing, Sensor, fly_offline
 from quadctl.params import ConfigError, load_gains, load_vehicle
 from quadctl.state import VehicleState
 
@@ -108,10 +108,10 @@ def test_draws_are_reproducible_bounded_and_paired(tmp_path):
 def test_the_sensor_delays_by_whole_periods_and_adds_seeded_noise():
     states = [VehicleState(0.002 * k, (k, 0.0, 0.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
               for k in range(10)]  # fmt: skip
-    delayed = _Sensor(Sensing(delay_steps=3))
+    delayed = Sensor(Sensing(delay_steps=3))
     seen = [delayed(s) for s in states]
     assert [s.position[0] for s in seen] == [0, 0, 0, 0, 1, 2, 3, 4, 5, 6]
-    noisy = [_Sensor(Sensing(position_noise=0.01, seed=4))(states[5]) for _ in range(2)]
+    noisy = [Sensor(Sensing(position_noise=0.01, seed=4))(states[5]) for _ in range(2)]
     assert noisy[0] == noisy[1] and noisy[0].position != states[5].position
     assert noisy[0].velocity == states[5].velocity
 
@@ -124,6 +124,25 @@ def test_a_nominal_run_is_todays_simulate():
                         plant_vehicle=vehicle, sensing=Sensing())  # fmt: skip
     a, b = today.recorder.arrays(), again.recorder.arrays()
     assert np.array_equal(a["position"], b["position"]) and not again.diverged
+
+
+def test_a_trial_passes_the_floor_only_on_its_wilson_lower_bound():
+    """497 of 500 is 99.4 %, but shows only ≥ 98.6 % at 95 %: short of a 99 % floor, so
+    penalised; 500 of 500 shows ≥ 99.2 %: not penalised."""
+    from quadctl.campaign.tune import PENALTY, TuneSpec, objective_value
+
+    t = TuneSpec(64, 500, "tpe", "tuned", "p95", "peak_error_m", 0.99, {}, 1)
+
+    def summary(passed):
+        return {"gain_sets": {"g": {"success_rate": passed / 500,
+                                    "success_ci95": list(wilson(passed, 500)),
+                                    "metrics": {"peak_error_m": {"p95": 0.02}}}}}  # fmt: skip
+
+    objective, value, rate = objective_value(summary(497), "g", t)
+    assert value == 0.02 and rate == wilson(497, 500)[0] < 0.99
+    assert objective == pytest.approx(0.02 + PENALTY * (0.99 - rate))
+    objective, _, rate = objective_value(summary(500), "g", t)
+    assert rate > 0.99 and objective == 0.02
 
 
 def test_wilson_interval():
@@ -304,9 +323,10 @@ def test_every_shipped_campaign_file_loads(path):
         load_law_gains_of(law, str(path), 3)
         return
     spec = load_spec(str(path))
-    assert spec.runs == 1000 and spec.scenario == 3
-    if spec.tune:
-        assert tune_spec(spec).trials == 16 and tune_spec(spec).runs == 30
+    assert spec.runs == (10_000 if path.name == "compare.toml" else 1000)
+    assert spec.scenario == 3
+    if spec.tune:  # every law tuned by the same budget
+        assert tune_spec(spec).trials == 64 and tune_spec(spec).runs == 500
 
 
 def test_a_campaign_flies_vehicle_by_vehicle(tmp_path):
