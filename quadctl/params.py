@@ -131,6 +131,11 @@ class Gains:
         default=1.0, metadata=_check(lambda x: 0 < x <= 1, "must be in (0, 1]")
     )
     control_rate: float = field(default=500.0, metadata=_check(_positive, "must be > 0"))
+    # Beyond the paper (README, "The robust law"): the share of the disturbance observer's
+    # Δf̂_o taken off the ISMC's demand Ê (0: the paper's law, the observer passive).
+    disturbance_feedforward: float = field(
+        default=0.0, metadata=_check(lambda x: 0 <= x <= 1, "must be in [0, 1]")
+    )
 
 
 def _coerce(value: Any, annotation: str, key: str, where: str) -> Any:

@@ -71,6 +71,7 @@ from quadctl.control.numeric import elapsed_since
 from quadctl.control.observer import (
     OBSERVER_PARAMS_SIZE,
     OBSERVER_STATE_SIZE,
+    OS_OUTER,
     DisturbanceObserver,
     observer_params,
     observer_reset,
@@ -146,7 +147,8 @@ def cascade_params(vehicle: VehicleParams, gains: Gains, observe: bool = True) -
     G[CP_PERIOD] = period = 1.0 / gains.control_rate
     G[CP_ROTOR_INERTIA] = vehicle.rotor_inertia
     G[CP_SPIN : CP_SPIN + 4] = [float(s) for s in vehicle.rotor_spin]
-    G[CP_OBSERVE] = 1.0 if observe else 0.0
+    # the feedforward needs the observer's estimate: it runs whenever the gains use it
+    G[CP_OBSERVE] = 1.0 if observe or gains.disturbance_feedforward > 0 else 0.0
     G[CP_OBSERVER:] = observer_params(vehicle, period)
     return G
 
@@ -186,7 +188,10 @@ def cascade_step(state_vec, ref_vec, S, G, out):
     S[CS_HAS_LAST] = 1.0
     S[CS_LAST_T] = t
     ismc = S[CS_ISMC:CS_FILTER]
-    phi_d, theta_d, psi_d, thrust = ismc_step(state_vec, ref_vec, dt, ismc, G[CP_ISMC:CP_FILTER])
+    d_o = S[CS_OBSERVER + OS_OUTER : CS_OBSERVER + OS_OUTER + 3]  # Δf̂_o of the last step
+    phi_d, theta_d, psi_d, thrust = ismc_step(
+        state_vec, ref_vec, dt, ismc, G[CP_ISMC:CP_FILTER], (d_o[0], d_o[1], d_o[2])
+    )
     eta_d, eta_d_dot, eta_d_ddot = filter_step(
         (phi_d, theta_d, psi_d), dt, S[CS_FILTER:CS_BSMC], G[CP_FILTER:CP_BSMC]
     )

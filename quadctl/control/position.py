@@ -7,6 +7,11 @@
     φ^d = asin((ε₁ s_ψ − ε₂ c_ψ)/‖Ê‖),  θ^d = atan2(ε₁ c_ψ + ε₂ s_ψ, ε₃)   (34)
     u_T = (R(η^d) z₃)ᵀ Ê,  u_th = m u_T                                 (35)
 
+Beyond the paper, optional (gains.disturbance_feedforward = k, default 0): Ê − k Δf̂_o,
+the disturbance observer's estimate of Δf_o (`quadctl.control.observer`) taken off the
+demand before (34), so that what the model does not explain — a gust, and as much a wrong
+mass or an unmodelled motor lag, which appear as Δf_o — need not be dominated by β_o alone.
+
 Implementation choices (README, "Controller"):
 - ∫p^e starts where s_o(0) = 0, i.e. ∫p^e(0) = −(α₂ p^e(0) + v^e(0))/α₁: the classical
   integral sliding mode start, with no reaching phase. Anti-windup: while the guard below
@@ -24,7 +29,8 @@ the state and reference vectors of `quadctl.control.vectors`:
     tilt_guard(e1, e2, e3, min_vertical, tan_tilt, max_accel, max_accel_sq)
         -> (e1, e2, e3, limited)
     ismc_reset(state_vec, ref_vec, S, P) -> None
-    ismc_step(state_vec, ref_vec, dt, S, P) -> (φ^d, θ^d, ψ^d, u_th)
+    ismc_step(state_vec, ref_vec, dt, S, P, d_outer) -> (φ^d, θ^d, ψ^d, u_th)
+        d_outer: Δf̂_o (3 floats), taken off Ê × IP_FEEDFORWARD
     ismc_retune(state_vec, ref_vec, S, P_old, P_new) -> None
 
 Guard parameters (float64[GUARD_SIZE], `pack_guard`; every law's guard):
@@ -38,6 +44,7 @@ ISMC parameters P (float64[ISMC_PARAMS_SIZE], `ismc_params`):
     IP_LIMIT               integral_limit    IP_BAND_SQ          integral_band**2
     IP_DRAG + 0..2         d_p / m           IP_GRAVITY, IP_MASS g, m
     IP_GUARD + 0..3        the guard (GUARD_*)
+    IP_FEEDFORWARD         k, the share of Δf̂_o taken off Ê (0: the paper's law)
 
 ISMC state S (float64[ISMC_STATE_SIZE]):
 
@@ -54,9 +61,19 @@ from numba import njit
 
 from quadctl.control.numeric import clamp, hypot, py_max, py_min
 from quadctl.control.switching import sgn
-from quadctl.control.vectors import R_ACC, R_POS, R_VEL, R_YAW, X_POS, X_VEL, ref_array, state_array
+from quadctl.control.vectors import (
+    R_ACC,
+    R_POS,
+    R_VEL,
+    R_YAW,
+    X_POS,
+    X_VEL,
+    floats3,
+    ref_array,
+    state_array,
+)
 from quadctl.params import Gains, VehicleParams
-from quadctl.state import Reference, VehicleState
+from quadctl.state import ZERO3, Reference, Vec3, VehicleState
 
 GUARD_MIN_VERTICAL = 0
 GUARD_TAN_TILT = 1
@@ -74,7 +91,8 @@ IP_DRAG = 6
 IP_GRAVITY = 9
 IP_MASS = 10
 IP_GUARD = 11
-ISMC_PARAMS_SIZE = IP_GUARD + GUARD_SIZE
+IP_FEEDFORWARD = IP_GUARD + GUARD_SIZE
+ISMC_PARAMS_SIZE = IP_FEEDFORWARD + 1
 
 IS_INTEGRAL = 0
 IS_SURFACE = 3
@@ -100,6 +118,7 @@ def ismc_params(vehicle: VehicleParams, gains: Gains) -> np.ndarray:
     P[IP_GUARD : IP_GUARD + GUARD_SIZE] = pack_guard(
         vehicle, gains.max_tilt_deg, gains.max_thrust_fraction
     )
+    P[IP_FEEDFORWARD] = gains.disturbance_feedforward
     return P
 
 
@@ -169,10 +188,10 @@ def _ismc_axis(i, pe, hold, dt, state_vec, ref_vec, S, P):
 
 
 @njit(cache=True)
-def ismc_step(state_vec, ref_vec, dt, S, P):
+def ismc_step(state_vec, ref_vec, dt, S, P, d_outer):
     """φ^d, θ^d, ψ^d, u_th of (28)–(35); ∫p^e advances by `dt`, the time since the last
-    step. s_o (29), Ê (31), (33) with the anti-windup and the guard of the module
-    docstring, then (34) and (35)."""
+    step. s_o (29), Ê (31), (33) less IP_FEEDFORWARD × Δf̂_o (`d_outer`), with the
+    anti-windup and the guard of the module docstring, then (34) and (35)."""
     pe0 = ref_vec[R_POS] - state_vec[X_POS]
     pe1 = ref_vec[R_POS + 1] - state_vec[X_POS + 1]
     pe2 = ref_vec[R_POS + 2] - state_vec[X_POS + 2]
@@ -182,6 +201,9 @@ def ismc_step(state_vec, ref_vec, dt, S, P):
     d0 = _ismc_axis(0, pe0, hold, dt, state_vec, ref_vec, S, P)
     d1 = _ismc_axis(1, pe1, hold, dt, state_vec, ref_vec, S, P)
     d2 = _ismc_axis(2, pe2, hold, dt, state_vec, ref_vec, S, P)
+    k = P[IP_FEEDFORWARD]
+    if k != 0.0:
+        d0, d1, d2 = d0 - k * d_outer[0], d1 - k * d_outer[1], d2 - k * d_outer[2]
     d2 += P[IP_GRAVITY]
     # Tilt guard (see module docstring); inactive while the demand is inside the cone.
     g = IP_GUARD
@@ -247,7 +269,8 @@ class PositionController:
         ismc_reset(state_array(state), ref_array(ref), self.S, self.P)
 
     def step(
-        self, state: VehicleState, ref: Reference, dt: float
+        self, state: VehicleState, ref: Reference, dt: float, d_outer: Vec3 = ZERO3
     ) -> tuple[float, float, float, float]:
         """φ^d, θ^d, ψ^d, u_th; ∫p^e advances by `dt`, the time since the last step."""
-        return ismc_step(state_array(state), ref_array(ref), float(dt), self.S, self.P)
+        return ismc_step(state_array(state), ref_array(ref), float(dt), self.S, self.P,
+                         floats3(d_outer))  # fmt: skip

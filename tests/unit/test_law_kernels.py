@@ -188,14 +188,38 @@ def test_the_first_ismc_step_by_hand():
     sv, rv = state_array(state), ref_array(ref)
     ismc_reset(sv, rv, S, P)
     assert S[IS_INTEGRAL] == pytest.approx(-12.0 * 0.1 / 36.0, rel=1e-15)
-    phi_d, theta_d, psi_d, thrust = ismc_step(sv, rv, dt, S, P)
-    s_x = 36.0 * 0.1 * dt
+    phi_d, theta_d, psi_d, thrust = ismc_step(sv, rv, dt, S, P, (0.7, -0.4, 1.1))
+    s_x = 36.0 * 0.1 * dt  # (a Δf̂_o given, and ignored: no feedforward in these gains)
     e_x = 36.0 * 0.1 + 2.5 * s_x / 0.5
     assert S[IS_SURFACE] == pytest.approx(s_x, rel=1e-9)
     assert S[IS_SURFACE + 1] == 0.0 and S[IS_SURFACE + 2] == 0.0
     assert phi_d == 0.0 and psi_d == 0.0
     assert theta_d == pytest.approx(math.atan2(e_x, 9.81), rel=1e-12)
     assert thrust == pytest.approx(0.47 * math.sqrt(e_x**2 + 9.81**2), rel=1e-12)
+
+
+def test_the_disturbance_feedforward_by_hand():
+    """The same step with disturbance_feedforward k = 0.5 and Δf̂_o = (0.7, −0.4, 1.1) m/s²:
+    Ê = (α₁ 0.1 + β_o Sgn − k 0.7, k 0.4, g − k 1.1); with Δf̂_o = 0 the paper's step."""
+    from dataclasses import replace
+
+    gains = replace(load_gains("tuned", 1), disturbance_feedforward=0.5)
+    dt, d = 0.002, (0.7, -0.4, 1.1)
+    state = VehicleState(0.0, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+    sv, rv = state_array(state), ref_array(Reference((0.1, 0.0, 1.0)))
+    S, P = np.zeros(ISMC_STATE_SIZE), ismc_params(VEHICLE, gains)
+    ismc_reset(sv, rv, S, P)
+    phi_d, theta_d, _, thrust = ismc_step(sv, rv, dt, S, P, d)
+    e = (36.0 * 0.1 + 2.5 * 36.0 * 0.1 * dt / 0.5 - 0.35, 0.2, 9.81 - 0.55)
+    assert thrust == pytest.approx(0.47 * math.sqrt(sum(x * x for x in e)), rel=1e-12)
+    assert theta_d == pytest.approx(math.atan2(e[0], e[2]), rel=1e-12)
+    assert phi_d == pytest.approx(math.asin(-e[1] / math.sqrt(sum(x * x for x in e))), rel=1e-12)
+    S2 = np.zeros(ISMC_STATE_SIZE)
+    ismc_reset(sv, rv, S2, P)
+    paper = ismc_params(VEHICLE, load_gains("tuned", 1))
+    S3 = np.zeros(ISMC_STATE_SIZE)
+    ismc_reset(sv, rv, S3, paper)
+    assert ismc_step(sv, rv, dt, S2, P, (0.0,) * 3) == ismc_step(sv, rv, dt, S3, paper, d)
 
 
 def test_the_mixer_by_hand():
