@@ -30,10 +30,15 @@ def spawn(cmd: list[str], **popen) -> subprocess.Popen:
 def die_with_parent() -> None:
     """If `spawn` started this process: SIGTERM when the parent dies; exit now if it has."""
     parent = os.environ.pop(PARENT_ENV, None)
-    if parent is None or not sys.platform.startswith("linux"):
-        return
+    if parent is not None and sys.platform.startswith("linux"):
+        die_with(int(parent))
+
+
+def die_with(parent: int) -> None:
+    """SIGTERM when this process's parent, `parent`, dies; exit now if it has (also a pool
+    worker's initializer: its parent the process that started the pool)."""
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
         return
-    if os.getppid() != int(parent):  # it died before the request was made
+    if os.getppid() != parent:  # it died before the request was made
         sys.exit(f"quadctl: the process that started this one ({parent}) has exited")

@@ -273,12 +273,16 @@ def _on_pool(workers: int, spec_path: str, chunks) -> Iterator[list[dict[str, st
 @lru_cache(maxsize=1)
 def _pool(workers: int):
     """The process pool of this process's campaigns (a tune session's trials share it and
-    its workers' loaded kernels), shut down at exit."""
+    its workers' loaded kernels), shut down at exit. Its workers are this process's own
+    children (spawned, not forked from a server) and die with it, however it ends."""
     import atexit
     import concurrent.futures as cf
     import multiprocessing
 
-    pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("forkserver"))
+    from quadctl.processes import die_with
+
+    pool = cf.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=die_with, initargs=(os.getpid(),))  # fmt: skip
     atexit.register(pool.shutdown, cancel_futures=True)
     return pool
 

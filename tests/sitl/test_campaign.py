@@ -145,6 +145,30 @@ def test_a_trial_passes_the_floor_only_on_its_wilson_lower_bound():
     assert rate > 0.99 and objective == 0.02
 
 
+def test_a_killed_campaign_leaves_no_worker_behind(tmp_path):
+    """SIGKILL to a campaign flying on a pool of 2 workers: the workers end with it."""
+    from sitl_harness import descendants, wait_gone
+
+    spec = write_spec(tmp_path, runs=200)
+    proc = subprocess.Popen([*CLI, "campaign", str(spec), "--out", str(tmp_path / "out"),
+                             "--workers", "2"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while len(workers) < 2 and time.monotonic() < deadline:
+            workers = descendants(proc.pid)
+            time.sleep(0.05)
+        assert len(workers) >= 2
+        proc.kill()
+        proc.wait(30)
+        assert not wait_gone(workers, 10.0)
+    finally:
+        proc.kill()
+        for pid in wait_gone(workers, 0.0):  # (only if the test failed)
+            os.kill(pid, signal.SIGKILL)
+
+
 def test_wilson_interval():
     low, high = wilson(8, 10)
     assert abs(low - 0.4902) < 1e-4 and abs(high - 0.9433) < 1e-4
