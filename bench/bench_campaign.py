@@ -1,16 +1,19 @@
-"""Campaign speed (issue 11): runs per second on all local cores and on a local Ray
-instance, beside the single-run `simulate` speed measured in the same bench run.
+"""Campaign speed (issues 11, 23): runs and vehicle-steps per second, flown in blocks, on
+one core, on all local cores and on a local Ray instance.
 
-    python bench/bench_campaign.py [--runs 200] [--ray-runs 40] [--no-ray]
+    python bench/bench_campaign.py [--runs 1000] [--ray-runs 400] [--no-ray] [--blocks]
 
 1. One 30 s scenario III run in this process (fly_offline, tuned gains): its real-time
    factor, median of 3.
-2. `quadctl campaign` of `--runs` 30 s scenario III runs under the shipped robustness
-   dispersions (one gain set), on the local pool over all cores: wall time, runs per
-   second, the aggregate real-time factor (simulated seconds / wall second) and the time
-   1,000 runs would take at that rate (the aim: ≤ 60 s, ≥ 500×).
-3. The same campaign of `--ray-runs` runs on a local Ray instance (`--ray local`) with 1
-   and 2 CPUs: the scaling with cores (Ray's start-up included, as a user sees it).
+2. `--blocks`: the engine in this process (one core), 256 runs of the shipped robustness
+   dispersions (a 10 ms motor lag) in blocks of 1, 4, 16, 64 and 256 runs: runs/s and
+   vehicle-steps/s per block size (how `quadctl.campaign.batch.BLOCK` was picked).
+3. `quadctl campaign` of `--runs` 30 s scenario III runs under those dispersions (one gain
+   set), on the local pool over all cores: wall time (start-up, summary and plots
+   included, as a user sees it), runs/s, vehicle-steps/s, the aggregate real-time factor.
+4. The same campaign of `--ray-runs` runs on a local Ray instance (`--ray local`) with 1
+   and 2 CPUs: vehicle-steps/s a Ray worker gives, and the scaling with CPUs (Ray's
+   start-up included).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from quadctl.params import load_gains, load_vehicle
 CLI = [sys.executable, "-m", "quadctl"]
 ROBUSTNESS = Path(__file__).resolve().parent.parent / "campaigns" / "robustness.toml"
 SECONDS = 30.0
+STEPS = 15_000  # a 30 s run at 500 Hz
 
 
 def spec_text(runs: int) -> str:
@@ -52,11 +56,29 @@ def timed_campaign(runs: int, extra: list[str]) -> float:
         return wall
 
 
+def block_sizes() -> None:
+    """The batch engine in this process, on one core, by block size."""
+    from quadctl.campaign import runner
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = Path(tmp) / "spec.toml"
+        spec.write_text(spec_text(256))
+        runner.fly_runs(str(spec), [("tuned", 0)])  # the kernels loaded
+        for size in (1, 4, 16, 64, 256):
+            runner.BLOCK = size
+            start = time.perf_counter()
+            runner.fly_runs(str(spec), [("tuned", i) for i in range(256)])
+            rate = 256 / (time.perf_counter() - start)
+            print(f"one core, blocks of {size:3d}: {rate:5.1f} runs/s, "
+                  f"{rate * STEPS / 1e6:.2f} M vehicle-steps/s")  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=200)
-    parser.add_argument("--ray-runs", type=int, default=40)
+    parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--ray-runs", type=int, default=400)
     parser.add_argument("--no-ray", action="store_true")
+    parser.add_argument("--blocks", action="store_true", help="time block sizes on one core")
     args = parser.parse_args()
     vehicle, gains = load_vehicle(), load_gains("tuned", 3)
     factors = [
@@ -68,11 +90,13 @@ def main() -> None:
     single = statistics.median(factors)
     print(f"one run (30 s, scenario III, this process): {single:.1f}x real time "
           f"({SECONDS / single:.2f} s a run)")  # fmt: skip
+    if args.blocks:
+        block_sizes()
     wall = timed_campaign(args.runs, [])
     rate = args.runs / wall
     print(
-        f"campaign, local pool, all cores: {args.runs} runs in {wall:.1f} s = {rate:.2f} runs/s, "
-        f"{rate * SECONDS:.0f}x real time aggregate; 1,000 runs would take {1000 / rate:.0f} s"
+        f"campaign, local pool, all cores: {args.runs} runs in {wall:.1f} s = {rate:.1f} runs/s, "
+        f"{rate * STEPS / 1e6:.2f} M vehicle-steps/s, {rate * SECONDS:.0f}x real time aggregate"
     )
     if args.no_ray:
         return
@@ -82,7 +106,8 @@ def main() -> None:
         rate = args.ray_runs / wall
         base = base or rate
         print(f"campaign on a local Ray instance, {cpus} CPU(s): {args.ray_runs} runs in "
-              f"{wall:.1f} s = {rate:.2f} runs/s ({rate / base:.2f}x one CPU)")  # fmt: skip
+              f"{wall:.1f} s = {rate:.1f} runs/s, {rate * STEPS / 1e6:.2f} M vehicle-steps/s "
+              f"({rate / base:.2f}x one CPU)")  # fmt: skip
 
 
 if __name__ == "__main__":
