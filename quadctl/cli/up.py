@@ -82,9 +82,9 @@ def _port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bo
 
 
 def free_port(preferred: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> int:
-    """`preferred` if nobody has bound it, else a port the kernel hands out (UDP, or TCP
-    with kind=SOCK_STREAM)."""
-    if _port_free(preferred, host, kind):
+    """`preferred` if nobody has bound it, else (or for 0) a port the kernel hands out
+    (UDP, or TCP with kind=SOCK_STREAM)."""
+    if preferred and _port_free(preferred, host, kind):
         return preferred
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind((host, 0))
