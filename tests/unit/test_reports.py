@@ -1,0 +1,76 @@
+"""The reports' types (issue 24): a summary line typed key by key by `quadctl.reports`, and
+the published schemas of `up --json` refusing what the report must not hold."""
+
+from __future__ import annotations
+
+from jsonschema import Draft202012Validator
+
+from quadctl import reports
+from quadctl.reports import CONTROLLER, PLANT, parse_summary
+
+PLANT_LINE = (
+    "plant: summary steps=1000 sim_s=2.000 wall_s=4.917 commands=1109 unmatched=109 "
+    "resent=109 resend_ms=24.16 timesyncs=0 garbage=0 bad_crc=0 unknown=0 ignored=0 "
+    "latency_p50_us=2266.6 latency_p90_us=4734.9 latency_p99_us=8159.9 missed=3"
+)
+CONTROLLER_LINE = (
+    "controller uav2: summary steps=1000 sim_s=2.000 states=1109 lost=0 loss=0.0000 "
+    "reordered=0 duplicates=109 invalid=0 failsafes=1 restarts=0 garbage=0 bad_crc=0 "
+    "unknown=0 ignored=5 estimator=auto tlog_frames=2004 clock=timesync"
+)
+METRICS = {
+    "settle_time_s": 0.834, "overshoot_z": 0.005, "rms_error_m": None, "peak_error_m": None,
+    "peak_motor_speed": 1100.0, "motor_saturation_s": 0.938, "wall_time_s": 4.9,
+    "realtime_factor": 0.41,
+}  # fmt: skip
+VALIDATORS = {name: Draft202012Validator(s) for name, s in reports.json_schemas().items()}
+
+
+def test_the_report_schemas_are_valid_draft_2020_12():
+    for schema in reports.json_schemas().values():
+        Draft202012Validator.check_schema(schema)
+
+
+def test_a_summary_line_is_typed_by_its_table():
+    plant = parse_summary(PLANT_LINE, PLANT)
+    assert plant["steps"] == 1000 and type(plant["steps"]) is int
+    assert plant["sim_s"] == 2.0 and type(plant["sim_s"]) is float
+    assert plant["missed_deadlines"] == 3 and "missed" not in plant
+    controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
+    assert controller["loss"] == 0.0 and controller["failsafes"] == 1
+    assert controller["estimator"] == "auto" and controller["clock"] == "timesync"
+
+
+def test_a_key_without_a_row_stays_text_and_breaks_the_schema():
+    controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
+
+    def report(plant_line: str) -> dict:
+        return {**METRICS, "plant": parse_summary(plant_line, PLANT), "controller": controller}
+
+    valid = VALIDATORS["up_report"].is_valid
+    assert valid(report(PLANT_LINE))
+    new_key = report(PLANT_LINE + " new_counter=7")
+    assert new_key["plant"]["new_counter"] == "7" and not valid(new_key)
+    not_a_number = report(PLANT_LINE.replace("steps=1000", "steps=lots"))
+    assert not_a_number["plant"]["steps"] == "lots" and not valid(not_a_number)
+
+
+def test_a_fleet_vehicle_has_its_metrics_or_an_error():
+    controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
+    flown = {"name": "uav1", **METRICS, "controller": controller, "plant": None}
+    lost = {"name": "uav2", "error": "no metrics", "plant": None}
+    valid = VALIDATORS["up_fleet_report"].is_valid
+    assert valid({"vehicles": [flown, lost], "plant": None})
+    assert not valid({"vehicles": [{**flown, "error": "no metrics"}], "plant": None})
+    assert not valid({"vehicles": [{"name": "uav3", "plant": None}], "plant": None})
+    without_summary = {k: v for k, v in flown.items() if k != "controller"}
+    assert not valid({"vehicles": [without_summary], "plant": None})
+
+
+def test_keys_in_several_tables_have_one_type():
+    tables = (reports.PLANT_CLOCK, reports.PLANT_FLEET, reports.PLANT_LINK, CONTROLLER)
+    types: dict[str, set] = {}
+    for table in tables:
+        for name, key in table.items():
+            types.setdefault(name, set()).add(key.type)
+    assert {name: t for name, t in types.items() if len(t) > 1} == {}
