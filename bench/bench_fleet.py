@@ -43,8 +43,8 @@ def fly(n: int, seconds: float, realtime: bool, processes: str = "one") -> tuple
         if done.returncode != 0:
             raise SystemExit(f"bench_fleet: up --vehicles {n} failed:\n{done.stderr[-2000:]}")
         report = json.loads(done.stdout)
-        if n == 1:  # today's plant: the metrics of one flight
-            report = {"vehicles": [report], "plant": {"wall_s": report["wall_time_s"]}}
+        if n == 1:  # one vehicle: its metrics and summaries at the top
+            report = {"vehicles": [report], "plant": report["plant"]}
         worst = 0.0
         for k in range(n):
             rec = load(out / f"uav{k + 1}" if n > 1 else out)
@@ -200,19 +200,19 @@ def main() -> None:
         plant = report["plant"]
         if n == 1:
             raise SystemExit("bench_fleet: real time from N = 2 (one vehicle: bench_sitl.py)")
-        steps = int(plant["steps"])
-        missed = int(plant.get("missed_deadlines", 0))
-        commanded = int(plant.get("commands", 0)) / (n * steps)
+        steps = plant["steps"]
+        missed = plant.get("missed_deadlines", 0)
+        commanded = plant.get("commands", 0) / (n * steps)
         print(
             f"  N = {n:2d}: missed {missed}/{steps} ({100 * missed / steps:.2f} %), "
             f"periods commanded {100 * commanded:.0f} %, "
-            f"jitter p99 {float(plant.get('jitter_p99_us', 0)) / 1e3:.2f} ms, "
+            f"jitter p99 {plant.get('jitter_p99_us', 0) / 1e3:.2f} ms, "
             f"worst RMS after 5 s {worst * 1e3:.2f} mm"
         )
     print("lockstep")
     for n in args.lockstep:
         report, worst = fly(n, args.seconds, False, args.processes)
-        wall = float(report["plant"]["wall_s"])
+        wall = report["plant"]["wall_s"]
         print(
             f"  N = {n:2d}: {args.seconds / wall:.2f} simulated s per wall s "
             f"({wall:.1f} s for {args.seconds:g} s), worst RMS after 5 s {worst * 1e3:.2f} mm"

@@ -29,6 +29,7 @@ import numpy as np
 from bench_offline import per_step_times
 
 from bridge.link import LOCKSTEP_SPIN_S, Link
+from quadctl.reports import PLANT, parse_summary
 
 CLI = [sys.executable, "-m", "quadctl"]
 PINGS = 20000
@@ -111,8 +112,9 @@ def round_trip_us(spin: float | None) -> float:
             echo.wait()
 
 
-def fly(seconds: float, realtime: bool, spin_ms: float | None) -> dict[str, str]:
-    """Plant and controller processes for `seconds` of simulated time; the plant summary."""
+def fly(seconds: float, realtime: bool, spin_ms: float | None) -> dict:
+    """Plant and controller processes for `seconds` of simulated time; the plant summary,
+    typed (`quadctl.reports`)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -152,7 +154,7 @@ def fly(seconds: float, realtime: bool, spin_ms: float | None) -> dict[str, str]
             plant.kill()
             plant.wait()
     line = next(x for x in err.splitlines() if x.startswith("plant: summary"))
-    return dict(kv.split("=", 1) for kv in line.split(" summary ", 1)[1].split())
+    return parse_summary(line, PLANT)
 
 
 def main() -> None:
@@ -169,12 +171,11 @@ def main() -> None:
     before = round_trip_us(None), round_trip_us(LOCKSTEP_SPIN_S)
     lock = fly(args.lockstep_seconds, False, None)
     after = round_trip_us(None), round_trip_us(LOCKSTEP_SPIN_S)
-    step_us = float(lock["wall_s"]) / int(lock["steps"]) * 1e6
+    step_us = lock["wall_s"] / lock["steps"] * 1e6
     rtt_block = 0.5 * (before[0] + after[0])
     rtt_spin = 0.5 * (before[1] + after[1])
-    sim = float(lock["sim_s"])
     print(
-        f"   mean step            {step_us:7.1f} µs  ({sim / float(lock['wall_s']):.1f}x "
+        f"   mean step            {step_us:7.1f} µs  ({lock['sim_s'] / lock['wall_s']:.1f}x "
         f"real time, {lock['steps']} steps)"
     )
     print(
@@ -202,8 +203,7 @@ def main() -> None:
     spin = f", --spin-ms {args.spin_ms:g}" if args.spin_ms is not None else ""
     print(f"2. real time, 500 Hz, {args.realtime_seconds:g} s{spin}")
     rt = fly(args.realtime_seconds, True, args.spin_ms)
-    steps = int(rt["steps"])
-    missed = int(rt["missed"])
+    steps, missed = rt["steps"], rt["missed_deadlines"]
     print(f"   period jitter        p50 {rt['jitter_p50_us']} µs, p99 {rt['jitter_p99_us']} µs")
     print(f"   missed deadlines     {missed} of {steps} ({100.0 * missed / steps:.3f} %)")
     print(f"   motors off (stale)   {rt['motors_off']}")
@@ -213,9 +213,9 @@ def main() -> None:
     print(
         f"   lockstep             p50 {lock['latency_p50_us']} µs, p99 {lock['latency_p99_us']} µs"
     )
-    taken = sum(int(rt[f"commands_{k}"]) for k in ("early", "on_time", "late"))
+    taken = sum(rt[f"commands_{k}"] for k in ("early", "on_time", "late"))
     print(
-        f"   real time            {int(rt['commands_on_time']) / taken:.2%} on time, "
+        f"   real time            {rt['commands_on_time'] / taken:.2%} on time, "
         f"{rt['commands_early']} early, {rt['commands_late']} late, "
         f"{rt['old_commands']} overtaken"
     )

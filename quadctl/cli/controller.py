@@ -266,14 +266,16 @@ def _close_follower(follower, metrics: dict | None, tag: str) -> None:
 
 def _finish_controllers(daemons, names: list[str], args, gains, followers: list) -> None:
     """Each vehicle's summary on stderr, its record (streamed) and flight.mcap finished;
-    the metrics on stdout: one vehicle's as today, several as {"vehicles": [{"name",
-    ...}]} (--json) or a block per vehicle."""
+    the metrics on stdout: a block per vehicle, or with --json one vehicle's metrics and
+    its summary typed under "controller", several as {"vehicles": [{"name", ...}]}."""
     from quadctl.flight_log import MCAP_FILE
+    from quadctl.reports import CONTROLLER, parse_summary
 
     fleet = len(daemons) > 1
     report = []
     for daemon, name, follower in zip(daemons, names, followers, strict=True):
-        print(daemon.summary(), file=sys.stderr, flush=True)
+        summary = daemon.summary()
+        print(summary, file=sys.stderr, flush=True)
         daemon.recorder.close()
         metrics = daemon.metrics()
         if follower is not None:
@@ -284,13 +286,14 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
             print(f"{daemon.tag}: {written} written to {where}", file=sys.stderr, flush=True)
         if metrics is None:
             print(f"{daemon.tag}: fewer than two steps flown: no metrics", file=sys.stderr)
-        report.append((name, daemon, metrics))
+        report.append((name, daemon, metrics, parse_summary(summary, CONTROLLER)))
     mode = "real time" if args.realtime else "lockstep"
     if fleet and args.json:
-        vehicles = [{"name": n, **(m or {"error": "no metrics"})} for n, _, m in report]
+        vehicles = [{"name": n, **(m or {"error": "no metrics"}), "controller": s}
+                    for n, _, m, s in report]  # fmt: skip
         print(json.dumps({"vehicles": vehicles}), flush=True)
         return
-    for name, daemon, metrics in report:
+    for name, daemon, metrics, summary in report:
         if metrics is None:
             continue
         header = (
@@ -298,7 +301,8 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
             f"trajectory {args.trajectory}, controller {args.controller}, gains "
             f"{args.gains or 'shipped'}"
         )
-        emit_metrics(metrics, args.json, f"{name}: {header}" if fleet else header)
+        shown = {**metrics, "controller": summary} if args.json else metrics
+        emit_metrics(shown, args.json, f"{name}: {header}" if fleet else header)
 
 
 def add_parser(sub) -> None:

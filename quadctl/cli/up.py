@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -64,6 +65,7 @@ TLOG_FILE = "flight.tlog"
 CONTROLLER_RECORD_FILE = "controller_record.npy"
 FLEET_RT_PRIORITY = 10  # and runs under SCHED_FIFO (where it may): nothing delays its ticks
 FLEET_SPIN_MS = 0.3  # a real-time fleet's plant busy-waits this little: the controllers need cores
+PLANT_SUMMARY = re.compile(r"plant: (?:(uav\d+) )?summary ")  # the plant's own, or a vehicle's
 
 
 def _port_free(port: int, host: str = "127.0.0.1", kind=socket.SOCK_DGRAM) -> bool:
@@ -358,11 +360,12 @@ def _wait_listening(host: str, port: int, router: subprocess.Popen, what: str) -
         time.sleep(0.02)
 
 
-def _relay(stream, summary: list[str], listening: threading.Event,
+def _relay(stream, summaries: dict[str | None, str], listening: threading.Event,
            compiling: threading.Event) -> threading.Thread:  # fmt: skip
     """Pass the plant's stderr through, setting `listening` at its "listening" line (and
-    `compiling` at its compiling notice), keeping its summary line (in the background,
-    until the stream ends: join the thread returned)."""
+    `compiling` at its compiling notice), keeping its summary lines by vehicle (None: the
+    plant's own) in `summaries` (in the background, until the stream ends: join the thread
+    returned)."""
     from quadctl.compiled import COMPILING
 
     def run() -> None:
@@ -372,40 +375,59 @@ def _relay(stream, summary: list[str], listening: threading.Event,
                 listening.set()
             elif COMPILING in line:
                 compiling.set()
-            elif line.startswith("plant: summary "):
-                summary.append(line.strip())
+            elif summary := PLANT_SUMMARY.match(line):
+                summaries[summary.group(1)] = line.strip()
 
     relay = threading.Thread(target=run, daemon=True)
     relay.start()
     return relay
 
 
-def _fleet_report(args, out: Path, outputs, plant_summary, statuses, interrupted,
+def _plant_summary(summaries: dict[str | None, str], vehicle: str | None, keys: dict):
+    """The plant's summary line of `vehicle` (None: its own) as a dict typed by `keys`;
+    None if the plant printed none."""
+    from quadctl.reports import parse_summary
+
+    line = summaries.get(vehicle)
+    return None if line is None else parse_summary(line, keys)
+
+
+def _seen_by_vehicle(outputs: list[str], vehicles: int) -> list[dict | None]:
+    """What each vehicle's controller printed (its metrics or "error", and "controller",
+    its summary), None where nothing: one process's {"vehicles": [...]}, or a process's
+    object each."""
+    seen = [json.loads(o) if o.strip() else None for o in outputs]
+    if len(outputs) > 1:
+        return seen
+    by_vehicle = [None] * vehicles
+    for v in (seen[0] or {}).get("vehicles", []):
+        by_vehicle[int(v.pop("name")[3:]) - 1] = v
+    return by_vehicle
+
+
+def _fleet_report(args, out: Path, outputs, plant_summaries, statuses, interrupted,
                   followers: list[FlightFollower]) -> int:  # fmt: skip
-    """Each vehicle's metrics from its truth, its plots, one plot of the fleet; one JSON
-    object (`--json`) or a table with a row per vehicle."""
+    """Each vehicle's metrics from its truth, its controller's and the plant's summaries,
+    its plots, one plot of the fleet; one JSON object (`--json`) or a table with a row per
+    vehicle."""
     from quadctl.metrics import format_fleet
     from quadctl.offline.report import draw_fleet, draw_report
+    from quadctl.reports import PLANT, PLANT_LINK
 
     vehicles = []
-    seen_by_vehicle = [json.loads(o) if o.strip() else None for o in outputs]
-    if len(outputs) == 1:  # one controller process: {"vehicles": [...]}
-        flown = (seen_by_vehicle[0] or {}).get("vehicles", [])
-        seen_by_vehicle = [None] * args.vehicles
-        for v in flown:
-            k = int(v["name"][3:]) - 1
-            seen_by_vehicle[k] = None if "error" in v else v
+    seen_by_vehicle = _seen_by_vehicle(outputs, args.vehicles)
     for i, (seen, follower) in enumerate(zip(seen_by_vehicle, followers, strict=True)):
         name = f"uav{i + 1}"
-        metrics = _truth_metrics(follower, seen)
+        summary = seen.pop("controller", None) if seen else None
+        metrics = _truth_metrics(follower, None if seen is None or "error" in seen else seen)
         if metrics is not None:
             draw_report(out / name)
-        vehicles.append({"name": name, **(metrics or {"error": "no metrics"})})
-    plant = {}
-    if plant_summary:
-        plant = dict(kv.split("=", 1) for kv in plant_summary[-1].split(" summary ", 1)[1].split())
-    if "missed" in plant:
-        plant["missed_deadlines"] = plant.pop("missed")
+        vehicle = {"name": name, **(metrics or {"error": "no metrics"})}
+        if summary is not None:
+            vehicle["controller"] = summary
+        vehicle["plant"] = _plant_summary(plant_summaries, name, PLANT_LINK)
+        vehicles.append(vehicle)
+    plant = _plant_summary(plant_summaries, None, PLANT)
     fleet_plot = draw_fleet(out, [v["name"] for v in vehicles])
     print(
         f"up: records (true states from the plant), tlogs and plots per vehicle under {out}, "
@@ -438,7 +460,7 @@ class _Flight:
         self.procs: list[subprocess.Popen] = []  # stopped in this order
         self.plant: subprocess.Popen | None = None
         self.controllers: list[subprocess.Popen] = []
-        self.plant_summary: list[str] = []
+        self.plant_summaries: dict[str | None, str] = {}  # by vehicle; None: the plant's own
         self.relay: threading.Thread | None = None
         from quadctl.flight_log import FlightFollower
 
@@ -472,7 +494,7 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
     flight.plant = plant
     flight.procs.append(plant)
     listening, compiling = threading.Event(), threading.Event()
-    flight.relay = _relay(plant.stderr, flight.plant_summary, listening, compiling)
+    flight.relay = _relay(plant.stderr, flight.plant_summaries, listening, compiling)
     _wait_plant(plant, listening, compiling)
     if args.secure:
         flight.procs.append(_start_router(args.secure))
@@ -571,10 +593,13 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     if flight.relay is not None:
         flight.relay.join(2.0)  # the plant has exited: its summary is the stream's last line
     if args.vehicles > 1:
-        return _fleet_report(args, out, outputs, flight.plant_summary, statuses, interrupted,
-                             flight.followers)  # fmt: skip
+        return _fleet_report(args, out, outputs, flight.plant_summaries, statuses,
+                             interrupted, flight.followers)  # fmt: skip
+    from quadctl.reports import PLANT
+
     stdout = outputs[0] if outputs else ""
     controller_metrics = json.loads(stdout) if stdout.strip() else None
+    summary = controller_metrics.pop("controller", None) if controller_metrics else None
     metrics = _truth_metrics(flight.followers[0], controller_metrics)
     if metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
@@ -596,7 +621,8 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     )
     if interrupted:
         header += " — interrupted"
-    emit_metrics(metrics, args.json, header)
+    plant = _plant_summary(flight.plant_summaries, None, PLANT)
+    emit_metrics({**metrics, "plant": plant, "controller": summary}, args.json, header)
     if interrupted:
         return 130
     return 0 if all(s == 0 for s in statuses) else 1

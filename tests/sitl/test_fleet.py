@@ -53,7 +53,7 @@ def test_a_lockstep_fleet_of_three_flies_each_vehicle_as_it_flies_alone(daemons,
     report = json.loads(up.stdout)
     assert [v["name"] for v in report["vehicles"]] == ["uav1", "uav2", "uav3"]
     assert all(v["settle_time_s"] < 1.0 for v in report["vehicles"])
-    assert report["plant"]["steps"] == "1000" and report["plant"]["vehicles"] == "3"
+    assert report["plant"]["steps"] == 1000 and report["plant"]["vehicles"] == 3
     assert (out / "fleet.png").is_file() and (out / "uav3" / "position.png").is_file()
     starts = grid_starts(3, 3.0)
     for i in (1, 2):

@@ -59,7 +59,8 @@ def test_a_stop_by_signal_ends_every_process_with_every_log_written(tmp_path, ho
     else:
         up.proc.send_signal(getattr(signal, how))
     assert _wait(up) == 130, up.lines[-10:]
-    metrics = json.loads(up.finish(GONE_S)[1])
+    report = json.loads(up.finish(GONE_S)[1])
+    metrics = {k: v for k, v in report.items() if k not in ("plant", "controller")}
     assert not wait_gone(procs, GONE_S)
     rec, seen = load(out), load(out / CONTROLLER_RECORD_FILE)
     assert len(rec["t"]) > 500 and np.all(np.diff(rec["t"]) > 0)
