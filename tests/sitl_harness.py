@@ -19,10 +19,13 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
+from jsonschema import Draft202012Validator
 from pymavlink.dialects.v20 import common as mavlink2
 
 CLI = [sys.executable, "-m", "quadctl"]
+SCHEMAS = Path(__file__).resolve().parents[1] / "docs" / "schemas"
 WAIT_S = 30.0
 STOP_WAIT_S = 20.0  # `close` waits this long for a signalled daemon (its logs) before SIGKILL
 TEST_RUN_ENV = "QUADCTL_TEST_RUN"
@@ -332,3 +335,11 @@ def wait_gone(pids: set[int], timeout: float) -> set[int]:
     while (left := alive(pids)) and time.monotonic() < deadline:
         time.sleep(0.05)
     return left
+
+
+def report_violations(report: dict, name: str) -> list[str]:
+    """Where an `up --json` report breaks its published schema, docs/schemas/NAME.json (a
+    key it does not name, a number as a string, ...): a line each."""
+    schema = json.loads((SCHEMAS / f"{name}.json").read_text(encoding="utf-8"))
+    errors = Draft202012Validator(schema).iter_errors(report)
+    return [f"/{'/'.join(map(str, e.absolute_path))}: {e.message}" for e in errors]

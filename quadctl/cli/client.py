@@ -16,9 +16,11 @@ from pathlib import Path
 
 from bridge import schemas
 from bridge.zenoh_link import DEFAULT_ENDPOINT, make_config, open_session
+from quadctl import reports
 from quadctl.cli.options import flight_volume, positive_float, positive_int
 
 EXIT_TAKEN, EXIT_REFUSED, EXIT_NO_ANSWER = 0, 1, 2
+SCHEMA_NAMES = (*schemas.SCHEMA_NAMES, *reports.REPORTS)  # the zenoh payloads, the reports
 
 
 def add_zenoh_options(p: argparse.ArgumentParser, role: str) -> None:
@@ -270,20 +272,26 @@ def _ask_schemas(args) -> dict | None:
     return None
 
 
-def cmd_schema(args) -> int:
-    unknown = sorted(set(args.names) - set(schemas.SCHEMA_NAMES))
+def _schema_refusal(args) -> str | None:
+    """Why `quadctl schema` cannot do what `args` ask (None: it can)."""
+    unknown = sorted(set(args.names) - set(SCHEMA_NAMES))
     if unknown:
-        allowed = ", ".join(schemas.SCHEMA_NAMES)
-        print(
-            f"quadctl schema: error: no schema {unknown[0]!r}; allowed: {allowed}", file=sys.stderr
-        )
-        return EXIT_NO_ANSWER
+        return f"no schema {unknown[0]!r}; allowed: {', '.join(SCHEMA_NAMES)}"
     if args.live and args.flight_volume is not None:
-        print(
-            "quadctl schema: error: --live prints the controller's own flight volume; "
-            "--flight-volume is for the schemas of this quadctl",
-            file=sys.stderr,
+        return (
+            "--live prints the controller's own flight volume; --flight-volume is for the "
+            "schemas of this quadctl"
         )
+    local = [name for name in args.names if name in reports.REPORTS]
+    if args.live and local:
+        return f"{local[0]} is this quadctl's, not a controller's: drop --live"
+    return None
+
+
+def cmd_schema(args) -> int:
+    refusal = _schema_refusal(args)
+    if refusal is not None:
+        print(f"quadctl schema: error: {refusal}", file=sys.stderr)
         return EXIT_NO_ANSWER
     if args.live:
         found = _ask_schemas(args)
@@ -296,6 +304,7 @@ def cmd_schema(args) -> int:
             return EXIT_NO_ANSWER
     else:
         found = schemas.json_schemas(args.flight_volume or schemas.DEFAULT_VOLUME)
+        found.update(reports.json_schemas())
     chosen = {name: found[name] for name in args.names or found}
     if args.out is None:
         one = chosen[args.names[0]] if len(args.names) == 1 else chosen
@@ -382,15 +391,16 @@ def add_client_parsers(sub) -> None:
     )
     p.set_defaults(func=cmd_watch)
 
-    names = ", ".join(schemas.SCHEMA_NAMES)
+    names = ", ".join(SCHEMA_NAMES)
     p = sub.add_parser(
         "schema",
-        help="print or write the JSON Schema of every zenoh payload",
+        help="print or write the JSON Schema of every zenoh payload and of up --json",
         description="The JSON Schema (draft 2020-12) of the payloads on quadctl/<vehicle>/... "
-        f"({names}; `ack` is the reply to a command sent as a query), from this quadctl "
-        "or, with --live, as a running controller publishes them on quadctl/<vehicle>/schema "
-        "(its own flight volume in the position bounds). `quadctl schema --out docs/schemas` "
-        "writes the repository's copies.",
+        f"({', '.join(schemas.SCHEMA_NAMES)}; `ack` is the reply to a command sent as a "
+        "query), from this quadctl or, with --live, as a running controller publishes them "
+        "on quadctl/<vehicle>/schema (its own flight volume in the position bounds); and of "
+        f"the reports of `quadctl up --json` ({', '.join(reports.REPORTS)}: one vehicle, a "
+        "fleet). `quadctl schema --out docs/schemas` writes the repository's copies.",
     )
     p.add_argument("names", nargs="*", metavar="NAME", help=f"only these: {names}")
     p.add_argument("--out", metavar="DIR", help="write DIR/NAME.json instead of printing")

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from bridge import schemas
+from quadctl import reports
 from quadctl.commands import FlightVolume
 from quadctl.metrics import METRIC_KEYS
 
@@ -135,10 +136,9 @@ def test_the_schema_command_writes_and_prints_them(tmp_path):
     cli = [sys.executable, "-m", "quadctl", "schema"]
     run = subprocess.run([*cli, "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
-    assert sorted(run.stdout.split()) == sorted(
-        str(tmp_path / f"{n}.json") for n in schemas.SCHEMA_NAMES
-    )
-    for name, schema in schemas.json_schemas().items():
+    published = {**schemas.json_schemas(), **reports.json_schemas()}
+    assert sorted(run.stdout.split()) == sorted(str(tmp_path / f"{n}.json") for n in published)
+    for name, schema in published.items():
         assert json.loads((tmp_path / f"{name}.json").read_text(encoding="utf-8")) == schema
     run = subprocess.run(
         [*cli, "waypoints", "--flight-volume", "5,5,0.5,10"],
@@ -158,3 +158,8 @@ def test_the_schema_command_writes_and_prints_them(tmp_path):
         timeout=60,
     )
     assert run.returncode == 2 and "--live prints the controller's own" in run.stderr
+    run = subprocess.run([*cli, "up_report"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and json.loads(run.stdout) == reports.json_schemas()["up_report"]
+    run = subprocess.run([*cli, "up_report", "--live"], capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    assert run.returncode == 2 and "up_report is this quadctl's" in run.stderr

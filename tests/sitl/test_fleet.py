@@ -17,6 +17,7 @@ from sitl_harness import (
     Listener,
     free_tcp_port,
     free_udp_port,
+    report_violations,
     start_controller,
     start_plant,
 )
@@ -138,6 +139,7 @@ def test_a_realtime_fleet_of_five_stays_on_its_paths(tmp_path):
     )  # fmt: skip
     assert up.returncode == 0, up.stderr[-3000:]
     report = json.loads(up.stdout)
+    assert report_violations(report, "up_fleet_report") == []  # the real-time keys typed too
     print(f"\nplant: {report['plant']}")
     for k, start in enumerate(grid_starts(5, 3.0)):
         rec = load(out / f"uav{k + 1}")

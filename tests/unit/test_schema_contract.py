@@ -23,6 +23,7 @@ from test_schemas import BAD, BAD_ACKS, BAD_STATES, WP, encode_state, state_args
 
 from bridge import schemas
 from bridge.schemas import MAX_PAYLOAD_BYTES, FlightVolume, SchemaError
+from quadctl import reports
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "schemas"
 SMALL = FlightVolume(x_max=5, y_max=5, z_min=0.5, z_max=10)
@@ -123,9 +124,11 @@ def beyond_schema(raw) -> bool:
 
 
 def test_the_files_in_docs_are_current():
+    """The zenoh payloads' schemas and those of the `up --json` reports."""
+    published = {**schemas.json_schemas(), **reports.json_schemas()}
     on_disk = {path.stem for path in DOCS.glob("*.json")}
-    assert on_disk == set(schemas.SCHEMA_NAMES)
-    for name, schema in schemas.json_schemas().items():
+    assert on_disk == set(published)
+    for name, schema in published.items():
         written = json.loads((DOCS / f"{name}.json").read_text(encoding="utf-8"))
         assert written == schema, (
             f"docs/schemas/{name}.json is stale: quadctl schema --out docs/schemas"
