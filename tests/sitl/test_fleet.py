@@ -17,6 +17,7 @@ from sitl_harness import (
     Listener,
     free_tcp_port,
     free_udp_port,
+    report_violations,
     start_controller,
     start_plant,
 )
@@ -53,7 +54,7 @@ def test_a_lockstep_fleet_of_three_flies_each_vehicle_as_it_flies_alone(daemons,
     report = json.loads(up.stdout)
     assert [v["name"] for v in report["vehicles"]] == ["uav1", "uav2", "uav3"]
     assert all(v["settle_time_s"] < 1.0 for v in report["vehicles"])
-    assert report["plant"]["steps"] == "1000" and report["plant"]["vehicles"] == "3"
+    assert report["plant"]["steps"] == 1000 and report["plant"]["vehicles"] == 3
     assert (out / "fleet.png").is_file() and (out / "uav3" / "position.png").is_file()
     starts = grid_starts(3, 3.0)
     for i in (1, 2):
@@ -138,6 +139,7 @@ def test_a_realtime_fleet_of_five_stays_on_its_paths(tmp_path):
     )  # fmt: skip
     assert up.returncode == 0, up.stderr[-3000:]
     report = json.loads(up.stdout)
+    assert report_violations(report, "up_fleet_report") == []  # the real-time keys typed too
     print(f"\nplant: {report['plant']}")
     for k, start in enumerate(grid_starts(5, 3.0)):
         rec = load(out / f"uav{k + 1}")
