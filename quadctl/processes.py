@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 
 PARENT_ENV = "QUADCTL_PARENT_PID"
 _PR_SET_PDEATHSIG = 1
@@ -42,3 +43,13 @@ def die_with(parent: int) -> None:
         return
     if os.getppid() != parent:  # it died before the request was made
         sys.exit(f"quadctl: the process that started this one ({parent}) has exited")
+
+
+def ignore_stop_signals() -> None:
+    """The command has done its work: SIGINT and SIGTERM now change nothing. (Python puts
+    its own handlers back to the defaults as it shuts down, so a stop request arriving
+    then — `up` stopping a plant that is already ending — would kill the process, its exit
+    status −2, instead of letting it end; ignored handlers it leaves in place.)"""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)

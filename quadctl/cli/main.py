@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from bridge.zenoh_link import ZenohConfigError
-    from quadctl.processes import die_with_parent
+    from quadctl.processes import die_with_parent, ignore_stop_signals
 
     die_with_parent()
 
@@ -133,3 +133,5 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("quadctl: interrupted", file=sys.stderr)
         return 130
+    finally:
+        ignore_stop_signals()
