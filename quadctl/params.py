@@ -53,12 +53,14 @@ class MotorParams:
 
 @dataclass(frozen=True)
 class LimitParams:
-    """Kinematic limits used to time waypoint and setpoint trajectories."""
+    """Kinematic limits used to time waypoint and setpoint trajectories, and the radius
+    within which a waypoint path passes each corner (0: stop at each waypoint)."""
 
     max_speed: float = field(default=5.0, metadata=_check(_positive, "must be > 0"))
     max_accel: float = field(default=4.0, metadata=_check(_positive, "must be > 0"))
     takeoff_speed: float = field(default=1.0, metadata=_check(_positive, "must be > 0"))
     land_speed: float = field(default=0.7, metadata=_check(_positive, "must be > 0"))
+    acceptance_radius: float = field(default=0.2, metadata=_check(_non_negative, "must be >= 0"))
 
 
 @dataclass(frozen=True)

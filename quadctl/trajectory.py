@@ -5,21 +5,27 @@ uses the controller's clock: `sample(t)` takes absolute time in seconds. Numpy i
 while planning; `sample` does plain float math because it runs at the control rate. The
 helix is also compiled (`helix_kernel`, from the same source) for the offline loop.
 
-Waypoint transitions are C2: each segment is a quintic (minimum-jerk) polynomial per axis
-with position, velocity and acceleration fixed at both ends, so neither a new command nor a
-waypoint ever makes the reference jump.
+Every plan is C2 (position, velocity and acceleration continuous), so neither a new command
+nor a waypoint ever makes the reference jump. A waypoint path keeps to its straight legs,
+with smoothstep speed changes along them, and rounds each corner by one quintic inside the
+triangle of its two legs, within the waypoint's acceptance radius; setpoints and transitions
+are single quintics (minimum-jerk from rest) with position, velocity and acceleration fixed
+at both ends.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
 
+from quadctl.params import LimitParams
 from quadctl.state import ZERO3, Reference, Vec3, wrap_pi
 
 #: Shortest segment duration, s (keeps a zero-length segment well defined).
@@ -29,6 +35,22 @@ _MIN_JERK_PEAK = 1.875
 #: Relative slack on the sampled limits (the grid is a hair below the true peak).
 _LIMIT_SLACK = 1e-9
 _GRID = np.linspace(0.0, 1.0, 129)
+#: Peak rate of the smoothstep 3u² − 2u³ is 3/2 of the mean.
+_SMOOTHSTEP_PEAK = 1.5
+#: A speed change along a leg ramps its acceleration up to a_max (and back) over this
+#: time, s, along a half-parabola: its jerk is at most 2·a_max/SPEED_RAMP_S.
+SPEED_RAMP_S = 0.25
+#: Default acceptance radius of a waypoint, m (the vehicle file's `[limits]`).
+DEFAULT_ACCEPTANCE_RADIUS = LimitParams().acceptance_radius
+#: The reference passes a waypoint within this share of its acceptance radius (the rest
+#: is the tracking error's).
+PASS_SHARE = 0.9
+#: A corner of half-length L flown at speed v through a turn θ (`_fly`: the quintic from
+#: L before the vertex to L after it at speed v, no acceleration at either end, lasting
+#: 2L/v) passes the vertex at 3/8·sin(θ/2)·L and peaks at 3/2·sin(θ/2)·v²/L in acceleration.
+_CORNER_PASS = 0.375
+_CORNER_ACCEL = 1.5
+_ZERO = np.zeros(3)
 _new = tuple.__new__
 
 
@@ -106,53 +128,74 @@ class Hover(Trajectory):
         return self._ref
 
 
-# A segment as stored for sampling: (t0, p coeffs x/y/z (6 each), v coeffs (5 each),
-# a coeffs (4 each), yaw at start (unwrapped), yaw change, duration).
-_Segment = tuple[
+# A piece as stored for sampling: (t0, p coeffs x/y/z (6 each), v coeffs (5 each),
+# a coeffs (4 each), duration); a yaw piece: (t0, yaw at start (unwrapped), change, duration).
+_Piece = tuple[
     float,
     tuple[tuple[float, ...], ...],
     tuple[tuple[float, ...], ...],
     tuple[tuple[float, ...], ...],
-    float,
-    float,
     float,
 ]
+_YawPiece = tuple[float, float, float, float]
 
 
 class MinimumJerkWaypoints(Trajectory):
-    """Piecewise-quintic C2 trajectory through waypoints; holds `final` after the last one.
+    """Piecewise-polynomial (degree ≤ 5 per axis) C2 trajectory; holds `final` after it.
 
-    Build it with `waypoint_trajectory` or `setpoint_trajectory`. `waypoint_times[k]` is the
-    arrival time at waypoint k; `end_time` is the arrival at the last one.
+    Build it with `waypoint_trajectory`, `setpoint_trajectory` or `transition`.
+    `waypoint_times[k]` is when waypoint k is passed (the middle of its corner; the arrival
+    at the last one), `breaks` the start times of the pieces, `end_time` the end of the
+    motion and of the turn.
     """
 
-    __slots__ = ("_final", "_segments", "_starts", "end_time", "name", "waypoint_times")
+    __slots__ = (
+        "_final",
+        "_pieces",
+        "_yaw_pieces",
+        "_yaw_starts",
+        "breaks",
+        "end_time",
+        "name",
+        "waypoint_times",
+    )
 
-    def __init__(self, segments: list[_Segment], final: Reference, name: str = "waypoints") -> None:
-        if not segments:
-            raise ValueError("a waypoint trajectory needs at least one segment")
-        self._segments = segments
-        self._starts = [seg[0] for seg in segments]
+    def __init__(
+        self,
+        pieces: list[_Piece],
+        yaw_pieces: list[_YawPiece],
+        waypoint_times: Sequence[float],
+        final: Reference,
+        name: str = "waypoints",
+    ) -> None:
+        if not pieces or not yaw_pieces:
+            raise ValueError("a waypoint trajectory needs at least one piece")
+        motion_end = pieces[-1][0] + pieces[-1][4]
+        turn_end = yaw_pieces[-1][0] + yaw_pieces[-1][3]
+        if turn_end > motion_end:  # still turning at the last point: hold it meanwhile
+            pieces = [*pieces, _hold_piece(motion_end, final.position, turn_end - motion_end)]
+        self._pieces = pieces
+        self._yaw_pieces = yaw_pieces
+        self._yaw_starts = [y[0] for y in yaw_pieces]
         self._final = final
-        last = segments[-1]
-        # Arrival at waypoint k is the start of segment k + 1 (same float, so no gaps).
-        self.waypoint_times: tuple[float, ...] = (*self._starts[1:], last[0] + last[6])
-        self.end_time: float | None = self.waypoint_times[-1]
+        self.breaks: tuple[float, ...] = tuple(p[0] for p in pieces)
+        self.waypoint_times: tuple[float, ...] = tuple(waypoint_times)
+        self.end_time: float | None = max(motion_end, turn_end)
         self.name = name
 
     @property
     def start_time(self) -> float:
         """Time of the first sample (the start state)."""
-        return self._starts[0]
+        return self.breaks[0]
 
     def sample(self, t: float) -> Reference:
-        """Evaluate the active quintic with Horner's rule; before the start, the start state."""
+        """Evaluate the active piece with Horner's rule; before the start, the start state."""
         if t >= self.end_time:
             return self._final
-        i = bisect_right(self._starts, t) - 1
+        i = bisect_right(self.breaks, t) - 1
         if i < 0:
             i = 0
-        t0, pc, vc, ac, yaw0, dyaw, dur = self._segments[i]
+        t0, pc, vc, ac, _ = self._pieces[i]
         tau = t - t0
         if tau < 0.0:
             tau = 0.0
@@ -172,12 +215,16 @@ class MinimumJerkWaypoints(Trajectory):
             ay[0] + tau * (ay[1] + tau * (ay[2] + tau * ay[3])),
             az[0] + tau * (az[1] + tau * (az[2] + tau * az[3])),
         )
+        return Reference(pos, vel, acc, wrap_pi(self._yaw(t)))
+
+    def _yaw(self, t: float) -> float:
+        """The unwrapped yaw at t: the active turn's minimum-jerk shape, held at its end."""
+        i = bisect_right(self._yaw_starts, t) - 1
+        t0, yaw0, dyaw, dur = self._yaw_pieces[i if i > 0 else 0]
         if dyaw == 0.0:
-            yaw = yaw0
-        else:
-            u = tau / dur
-            yaw = yaw0 + dyaw * (u * u * u * (10.0 + u * (-15.0 + 6.0 * u)))
-        return Reference(pos, vel, acc, wrap_pi(yaw))
+            return yaw0
+        u = min(max((t - t0) / dur, 0.0), 1.0)
+        return yaw0 + dyaw * (u * u * u * (10.0 + u * (-15.0 + 6.0 * u)))
 
 
 def waypoint_trajectory(
@@ -187,27 +234,51 @@ def waypoint_trajectory(
     speed: float,
     max_accel: float = 4.0,
     *,
+    acceptance_radius: float | Sequence[float] = DEFAULT_ACCEPTANCE_RADIUS,
     max_yaw_rate: float = 1.0,
 ) -> MinimumJerkWaypoints:
-    """Smooth (C2) flight from the desired state `start` through `waypoints`, ending at rest.
+    """C2 flight from the desired state `start` along the straight legs through `waypoints`
+    (a list of (position, yaw)), ending at rest exactly on the last one.
 
-    `waypoints` is a list of (position, yaw). Each waypoint is passed with velocity along the
-    bisector of the adjacent segment directions, |v| = speed·cos(turn/2), capped at
-    sqrt(max_accel·shorter segment) (zero at the last one), and zero acceleration. Each
-    segment lasts at least length/speed and is stretched until its sampled peak speed is
-    <= speed (first segment: max(speed, |start.velocity|)) and its peak acceleration is
-    <= max_accel (first segment: max(max_accel, |start.acceleration|)); where the start
-    state makes that impossible, the least-violating duration is used. Yaw turns the short
-    way to each waypoint's yaw, with the segment's minimum-jerk shape and peak rate at most
-    `max_yaw_rate` (rad/s).
+    Legs are flown straight, speeding up and slowing down by smoothstep speed changes at
+    most `speed` and `max_accel`. Each corner is a quintic inside the triangle of its two
+    legs (`_corner`), passing the waypoint within `PASS_SHARE` of its `acceptance_radius`
+    (one for all, or one per waypoint; 0 stops there) and slow enough for `max_accel`.
+    A moving start joins the first leg by one quintic within max(speed, |v|) and
+    max(max_accel, |a|) (the least violating one for a start already speeding up at that
+    speed). Yaw turns the short way to each waypoint's yaw by the time it is
+    passed, with a minimum-jerk shape at most `max_yaw_rate` (rad/s) fast; legs are slowed
+    for it, and where that cannot be (a moving start, a repeated point) the turn ends late.
     """
     speed = _positive(speed, "speed")
     max_accel = _positive(max_accel, "max_accel")
     max_yaw_rate = _positive(max_yaw_rate, "max_yaw_rate")
+    pts, yaws, radii = _parse_waypoints(waypoints, acceptance_radius)
+    t = _finite(t_start, "t_start")
+    p0 = _vec3(start.position, "start.position")
+    verts, vertex_of = _vertices(p0, pts)
+    chain = _unwrap_chain(start, yaws)
+    turns = [_MIN_JERK_PEAK * abs(b - a) / max_yaw_rate for a, b in itertools.pairwise(chain)]
+    radius_at = [min(r, default=0.0) for r in _by_vertex(radii, vertex_of, len(verts))]
+    turn_to = [ts[0] for ts in _by_vertex(turns, vertex_of, len(verts))[1:]]
+    v_start = np.array(_vec3(start.velocity, "start.velocity"))
+    route = _route(verts, radius_at, turn_to, speed, max_accel, v_start)
+    pieces, times = _fly(t, route, _lead_in(t, start, route, speed, max_accel), max_accel)
+    passed = [times[j] for j in vertex_of]
+    final = Reference(pts[-1], ZERO3, ZERO3, wrap_pi(chain[-1]))
+    return MinimumJerkWaypoints(
+        pieces or [_hold_piece(t, p0, MIN_SEGMENT_TIME)],
+        _turns(t, chain, passed, max_yaw_rate),
+        passed,
+        final,
+    )
+
+
+def _parse_waypoints(waypoints, acceptance_radius) -> tuple[list[Vec3], list[float], list[float]]:
+    """Positions, yaws and acceptance radii (one each) of `waypoints`, checked."""
     if len(waypoints) == 0:
         raise ValueError("waypoints: need at least one waypoint")
-    pts = []
-    yaws = []
+    pts, yaws = [], []
     for k, wp in enumerate(waypoints):
         try:
             pos, yaw = wp
@@ -215,41 +286,259 @@ def waypoint_trajectory(
             raise ValueError(f"waypoints[{k}]: expected (position, yaw)") from None
         pts.append(_vec3(pos, f"waypoints[{k}].position"))
         yaws.append(_finite(yaw, f"waypoints[{k}].yaw"))
+    if np.ndim(acceptance_radius) == 0:
+        radii = [_non_negative(acceptance_radius, "acceptance_radius")] * len(pts)
+    elif len(acceptance_radius) == len(pts):
+        radii = [
+            _non_negative(r, f"acceptance_radius[{k}]") for k, r in enumerate(acceptance_radius)
+        ]
+    else:
+        raise ValueError(f"acceptance_radius: expected one per waypoint ({len(pts)})")
+    return pts, yaws, radii
 
-    p_prev = np.array(_vec3(start.position, "start.position"))
-    path = np.array([p_prev, *pts])
-    legs = np.diff(path, axis=0)
-    lengths = np.linalg.norm(legs, axis=1)
-    dirs = np.zeros_like(legs)
-    nz = lengths > 0.0
-    dirs[nz] = legs[nz] / lengths[nz, None]
 
-    n = len(pts)
-    vels = []
-    for k in range(n):
-        if k == n - 1:
-            vels.append(np.zeros(3))
-            continue
-        v = 0.5 * speed * (dirs[k] + dirs[k + 1])
-        cap = math.sqrt(max_accel * min(lengths[k], lengths[k + 1]))
-        vn = float(np.linalg.norm(v))
-        if vn > cap:
-            v = v * (cap / vn)
-        vels.append(v)
-    accs = [np.zeros(3)] * n
-    return _plan(
-        start,
-        t_start,
-        pts,
-        yaws,
-        vels,
-        accs,
-        speed,
-        max_accel,
-        max_yaw_rate,
-        Reference(pts[-1], ZERO3, ZERO3, wrap_pi(_unwrap_chain(start, yaws)[-1])),
-        "waypoints",
-    )
+def _vertices(p0: Vec3, pts: list[Vec3]) -> tuple[list[Vec3], list[int]]:
+    """The polyline from p0 through `pts` with repeated points merged, and each point's vertex."""
+    verts, vertex_of = [p0], []
+    for p in pts:
+        if p != verts[-1]:
+            verts.append(p)
+        vertex_of.append(len(verts) - 1)
+    return verts, vertex_of
+
+
+def _by_vertex(values: list[float], vertex_of: list[int], n: int) -> list[list[float]]:
+    """The waypoints' `values` gathered per vertex, in order (empty where none is)."""
+    grouped: list[list[float]] = [[] for _ in range(n)]
+    for value, j in zip(values, vertex_of, strict=True):
+        grouped[j].append(value)
+    return grouped
+
+
+@dataclass(frozen=True)
+class _Route:
+    """The polyline as flown: per leg its unit direction, length and speed cap; per vertex
+    its corner's half-length (0 at both ends) and the speed it is passed at."""
+
+    verts: list[np.ndarray]
+    dirs: list[np.ndarray]
+    lengths: list[float]
+    caps: list[float]
+    half: list[float]
+    speeds: list[float]
+
+    def straight(self, j: int) -> float:
+        """The length of leg j between its corners."""
+        return self.lengths[j] - self.half[j] - self.half[j + 1]
+
+
+def _route(verts, radii, turn_times, speed, accel, v_start) -> _Route:
+    """Corners and speeds of the polyline `verts`: leg j flown at most `speed`, and slow
+    enough that it lasts `turn_times[j]` (the yaw turn to its end); the start at most at
+    `v_start`'s speed along the first leg; each corner as `_corner` sizes it."""
+    arr = np.array(verts, dtype=float)
+    legs = np.diff(arr, axis=0)
+    lengths = np.linalg.norm(legs, axis=1).tolist()
+    dirs = [leg / n for leg, n in zip(legs, lengths, strict=True)]
+    caps = [
+        min(speed, n / turn) if turn > 0.0 else speed
+        for n, turn in zip(lengths, turn_times, strict=True)
+    ]
+    half, corner_speeds = [0.0], []
+    for j in range(1, len(dirs)):
+        h, v = _corner(dirs[j - 1], dirs[j], lengths[j - 1], lengths[j], radii[j], accel)
+        half.append(h)
+        corner_speeds.append(min(v, caps[j - 1], caps[j]))
+    half.append(0.0)
+    first = min(max(float(np.dot(v_start, dirs[0])), 0.0), caps[0]) if dirs else 0.0
+    route = _Route(list(arr), dirs, lengths, caps, half, [])
+    straights = [route.straight(j) for j in range(len(dirs))]
+    route.speeds.extend(_node_speeds([first, *corner_speeds, 0.0], straights, accel))
+    return route
+
+
+def _corner(d_in, d_out, len_in, len_out, radius, accel) -> tuple[float, float]:
+    """Half-length and top speed of the corner between legs d_in and d_out: within half
+    of each leg, passing the vertex within PASS_SHARE·radius, its peak acceleration at
+    most `accel` (speed inf on a straight line; (0, 0) where it must stop)."""
+    turn = 0.5 * float(np.linalg.norm(d_out - d_in))  # sin(θ/2), θ the turn
+    half = 0.5 * min(len_in, len_out)
+    if turn == 0.0:
+        return half, math.inf
+    half = min(half, PASS_SHARE * radius / (_CORNER_PASS * turn))
+    return half, math.sqrt(accel * half / (_CORNER_ACCEL * turn))
+
+
+def _node_speeds(caps: list[float], straights: list[float], accel: float) -> list[float]:
+    """Speeds at the nodes, each at most its cap, such that each straight between node j
+    and j + 1 is long enough for the speed change between them."""
+    speeds = list(caps)
+    for j, d in enumerate(straights):
+        speeds[j + 1] = min(speeds[j + 1], _reachable(speeds[j], d, accel))
+    for j in reversed(range(len(straights))):
+        speeds[j] = min(speeds[j], _reachable(speeds[j + 1], straights[j], accel))
+    return speeds
+
+
+def _lead_in(t: float, start: Reference, route: _Route, speed: float, accel: float):
+    """The quintic piece from a moving `start` at t onto the first leg, reaching it at the
+    route's start speed, and how far along the leg; None when `start` is already a state
+    of the leg. Within max(speed, |v|) and max(accel, |a|)."""
+    p0 = route.verts[0]
+    v0 = np.array(_vec3(start.velocity, "start.velocity"))
+    a0 = np.array(_vec3(start.acceleration, "start.acceleration"))
+    d = route.dirs[0] if route.dirs else np.zeros(3)
+    v1 = route.speeds[0] * d
+    if not a0.any() and np.array_equal(v0, v1):
+        return None
+    vlim = max(speed, float(np.linalg.norm(v0)))
+    alim = max(accel, float(np.linalg.norm(a0)))
+    t_lo = max(MIN_SEGMENT_TIME, _SMOOTHSTEP_PEAK * float(np.linalg.norm(v0 - v1)) / alim)
+    room = 0.0
+    if route.dirs:
+        room = route.straight(0) - _change_distance(route.speeds[0], route.speeds[1], accel)
+    along = 0.5 * (max(float(np.dot(v0, d)), 0.0) + route.speeds[0]) * t_lo
+    ell = min(along, max(room, 0.0))
+    p1 = p0 + ell * d
+    dur = _segment_time(p0, v0, a0, p1, v1, _ZERO, t_lo, vlim, alim)
+    coeffs = _quintic(p0, v0, a0, p1, v1, _ZERO, np.float64(dur))
+    return _piece(t, dur, coeffs, (p0, v0, a0)), ell
+
+
+def _fly(t: float, route: _Route, lead, accel: float) -> tuple[list[_Piece], list[float]]:
+    """The pieces flying `route` from t (after the lead-in `lead`), and when each vertex
+    is passed (the middle of its corner)."""
+    pieces: list[_Piece] = []
+    times = [t]
+    offset = 0.0
+    if lead is not None:
+        piece, offset = lead
+        pieces.append(piece)
+        t += piece[4]
+    for j, d in enumerate(route.dirs):
+        joined = offset if j == 0 else 0.0  # the lead-in flew this much of the first leg
+        origin = route.verts[j] + (route.half[j] + joined) * d
+        w_in, w_out = route.speeds[j], route.speeds[j + 1]
+        profile = _leg_profile(route.straight(j) - joined, w_in, w_out, route.caps[j], accel)
+        for dur, s in profile:
+            pieces.append(_piece(t, dur, _along(origin, d, s)))
+            t += dur
+        half = route.half[j + 1]
+        if half > 0.0 and j + 1 < len(route.dirs):
+            dur = 2.0 * half / w_out
+            vertex, d_out = route.verts[j + 1], route.dirs[j + 1]
+            c = _quintic(vertex - half * d, w_out * d, _ZERO, vertex + half * d_out,
+                         w_out * d_out, _ZERO, np.float64(dur))  # fmt: skip
+            pieces.append(_piece(t, dur, c))
+            times.append(t + 0.5 * dur)
+            t += dur
+        else:
+            times.append(t)
+    if not route.dirs:
+        times[0] = t
+    return pieces, times
+
+
+def _leg_profile(dist: float, v_in: float, v_out: float, v_cap: float, accel: float):
+    """Pieces (duration, coefficients of s(τ)) covering `dist` on a line: a speed change
+    from v_in to the cruise, the cruise, a change to v_out; the cruise as fast as v_cap and
+    `dist` allow."""
+
+    def fits(v: float) -> bool:
+        return _change_distance(v_in, v, accel) + _change_distance(v, v_out, accel) <= dist
+
+    cruise = v_cap if fits(v_cap) else _bisect(fits, max(v_in, v_out), v_cap)
+    pieces = _speed_change(0.0, v_in, cruise, accel)
+    s = _change_distance(v_in, cruise, accel)
+    flat = dist - s - _change_distance(cruise, v_out, accel)
+    if flat > 0.0:
+        pieces.append((flat / cruise, [s, cruise, 0.0, 0.0, 0.0, 0.0]))
+    return pieces + _speed_change(s + max(flat, 0.0), cruise, v_out, accel)
+
+
+def _speed_change(s: float, v1: float, v2: float, accel: float):
+    """Pieces (duration, coefficients of s(τ)) from speed v1 at s to v2 (`_change_shape`):
+    the acceleration rises along a half-parabola, holds, and falls along the mirrored one."""
+    if v1 == v2:
+        return []
+    peak, ramp, hold = _change_shape(abs(v2 - v1), accel)
+    a = math.copysign(peak, v2 - v1)
+    k = a / (12.0 * ramp * ramp)
+    pieces = [(ramp, [s, v1, 0.0, 4.0 * k * ramp, -k, 0.0])]
+    s, v = s + v1 * ramp + 0.25 * a * ramp * ramp, v1 + 2.0 * a * ramp / 3.0
+    if hold > 0.0:
+        pieces.append((hold, [s, v, 0.5 * a, 0.0, 0.0, 0.0]))
+        s, v = s + v * hold + 0.5 * a * hold * hold, v + a * hold
+    pieces.append((ramp, [s, v, 0.5 * a, 0.0, -k, 0.0]))
+    return pieces
+
+
+def _change_shape(dv: float, accel: float) -> tuple[float, float, float]:
+    """Peak acceleration, ramp time and hold time of a speed change by dv > 0: each ramp
+    gains 2/3·peak·ramp, with jerk at most 2·accel/SPEED_RAMP_S (a small change peaks
+    lower and sooner, and does not hold)."""
+    peak = min(accel, math.sqrt(0.75 * accel * dv / SPEED_RAMP_S))
+    ramp = SPEED_RAMP_S * peak / accel
+    return peak, ramp, max(dv / peak - ramp / 0.75, 0.0)
+
+
+def _change_distance(v1: float, v2: float, accel: float) -> float:
+    """Distance `_speed_change` from v1 to v2 covers (its acceleration is symmetric in
+    time, so the mean speed is (v1 + v2)/2)."""
+    if v1 == v2:
+        return 0.0
+    _, ramp, hold = _change_shape(abs(v2 - v1), accel)
+    return 0.5 * (v1 + v2) * (2.0 * ramp + hold)
+
+
+def _reachable(v1: float, dist: float, accel: float) -> float:
+    """The highest speed a `_speed_change` from v1 reaches within `dist`."""
+    top = math.sqrt(v1 * v1 + 2.0 * accel * dist)  # at `accel` throughout
+    return _bisect(lambda v: _change_distance(v1, v, accel) <= dist, v1, top)
+
+
+def _bisect(ok, lo: float, hi: float) -> float:
+    """The largest x in [lo, hi] with ok(x), for ok true at lo and monotone."""
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def _along(origin, direction, s: list[float]) -> list[list[float]]:
+    """Per-axis coefficients of origin + direction·s(τ)."""
+    return [[o + u * s[0], *(u * c for c in s[1:])] for o, u in zip(origin, direction, strict=True)]
+
+
+def _piece(t0: float, dur: float, coeffs, state=None) -> _Piece:
+    """A piece from per-axis position coefficients c0..c5, with its derivatives'; `state`
+    (p, v, a) puts its start values in exactly (2·(a/2) is not a when a/2 underflows)."""
+    pc = tuple(tuple(float(c) for c in row) for row in np.asarray(coeffs))
+    vc = tuple((r[1], 2 * r[2], 3 * r[3], 4 * r[4], 5 * r[5]) for r in pc)
+    ac = tuple((2 * r[2], 6 * r[3], 12 * r[4], 20 * r[5]) for r in pc)
+    if state is not None:
+        p, v, a = (tuple(float(c) for c in x) for x in state)
+        pc = tuple((p[i], *pc[i][1:]) for i in range(3))
+        vc = tuple((v[i], *vc[i][1:]) for i in range(3))
+        ac = tuple((a[i], *ac[i][1:]) for i in range(3))
+    return (t0, pc, vc, ac, dur)
+
+
+def _hold_piece(t0: float, position, dur: float) -> _Piece:
+    """A piece at rest at `position`."""
+    return _piece(t0, dur, [[float(c), 0.0, 0.0, 0.0, 0.0, 0.0] for c in position])
+
+
+def _turns(t: float, chain: list[float], times: list[float], max_yaw_rate: float):
+    """Yaw pieces turning chain[k] → chain[k + 1] by times[k] with the minimum-jerk shape,
+    later where the rate limit needs more time."""
+    pieces: list[_YawPiece] = []
+    for k, arrive in enumerate(times):
+        dyaw = chain[k + 1] - chain[k]
+        dur = max(arrive - t, _MIN_JERK_PEAK * abs(dyaw) / max_yaw_rate)
+        pieces.append((t, chain[k], dyaw, dur))
+        t += dur
+    return pieces
 
 
 def setpoint_trajectory(
@@ -264,19 +553,18 @@ def setpoint_trajectory(
 ) -> MinimumJerkWaypoints:
     """A direct setpoint, reached by one smooth C2 transition from `start`, then held.
 
-    Without feed-forward it is a one-waypoint `waypoint_trajectory` ending at rest. With
-    `velocity`/`acceleration` feed-forward the reference passes through the state
-    (position, velocity, acceleration) — "be here, moving like this" — and then brakes
-    smoothly to rest at `stopping_point(position, velocity, max_accel)`, where it holds.
+    Without feed-forward it is one quintic ending at rest there (a straight line from
+    rest), timed like a `transition`. With `velocity`/`acceleration` feed-forward the
+    reference passes through the state (position, velocity, acceleration) — "be here,
+    moving like this" — and then brakes smoothly to rest at
+    `stopping_point(position, velocity, max_accel)`, where it holds.
     """
     max_speed = _positive(max_speed, "max_speed")
     max_accel = _positive(max_accel, "max_accel")
     p = _vec3(position, "position")
     y = _finite(yaw, "yaw")
     if velocity is None and acceleration is None:
-        traj = waypoint_trajectory(start, t_start, [(p, y)], max_speed, max_accel)
-        traj.name = "setpoint"
-        return traj
+        return transition(start, t_start, Reference(p, yaw=y), max_speed, max_accel, "setpoint")
     v = ZERO3 if velocity is None else _vec3(velocity, "velocity")
     a = ZERO3 if acceleration is None else _vec3(acceleration, "acceleration")
     vlim = max(max_speed, math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2))
@@ -307,7 +595,7 @@ def transition(
     name: str = "transition",
 ) -> MinimumJerkWaypoints:
     """One C2 quintic from `start` to the full state `target` (e.g. the first point of a
-    moving path), timed like a waypoint segment; it holds `target` afterwards."""
+    moving path), the shortest within the limits; it holds `target` afterwards."""
     p = _vec3(target.position, "position")
     v = _vec3(target.velocity, "velocity")
     a = _vec3(target.acceleration, "acceleration")
@@ -399,6 +687,13 @@ def _positive(x: object, field: str) -> float:
     return f
 
 
+def _non_negative(x: object, field: str) -> float:
+    f = _finite(x, field)
+    if f < 0.0:
+        raise ValueError(f"{field}: must be >= 0, got {f}")
+    return f
+
+
 def _vec3(v: object, field: str) -> Vec3:
     try:
         items = list(v)  # type: ignore[call-overload]
@@ -472,12 +767,15 @@ def _segment_time(p0, v0, a0, p1, v1, a1, t_lo, vlim, alim) -> float:
 
 
 def _plan(start, t_start, pts, yaws, vels, accs, speed, max_accel, max_yaw_rate, final, name):
+    """Quintics from `start` through the states (pts, vels, accs), each the shortest within
+    the limits (and long enough for its yaw turn at max_yaw_rate)."""
     t = _finite(t_start, "t_start")
     yaw_chain = _unwrap_chain(start, yaws)
     p0 = np.array(_vec3(start.position, "start.position"))
     v0 = np.array(_vec3(start.velocity, "start.velocity"))
     a0 = np.array(_vec3(start.acceleration, "start.acceleration"))
-    segments: list[_Segment] = []
+    pieces: list[_Piece] = []
+    turns: list[_YawPiece] = []
     for k, (pos, vel, acc) in enumerate(zip(pts, vels, accs, strict=True)):
         p1 = np.array(pos)
         v1 = np.asarray(vel, dtype=float)
@@ -491,15 +789,9 @@ def _plan(start, t_start, pts, yaws, vels, accs, speed, max_accel, max_yaw_rate,
             _MIN_JERK_PEAK * abs(dyaw) / max_yaw_rate,
         )
         dur = _segment_time(p0, v0, a0, p1, v1, a1, t_lo, vlim, alim)
-        c = _quintic(p0, v0, a0, p1, v1, a1, np.float64(dur)).tolist()
-        pc = tuple(tuple(row) for row in c)
-        vc = tuple((r[1], 2 * r[2], 3 * r[3], 4 * r[4], 5 * r[5]) for r in c)
-        ac = tuple((2 * r[2], 6 * r[3], 12 * r[4], 20 * r[5]) for r in c)
-        # Exact start values: the first sample reproduces the start state bit for bit.
-        pc = tuple((float(p0[i]), *pc[i][1:]) for i in range(3))
-        vc = tuple((float(v0[i]), *vc[i][1:]) for i in range(3))
-        ac = tuple((float(a0[i]), *ac[i][1:]) for i in range(3))
-        segments.append((t, pc, vc, ac, yaw_chain[k], dyaw, dur))
+        c = _quintic(p0, v0, a0, p1, v1, a1, np.float64(dur))
+        pieces.append(_piece(t, dur, c, (p0, v0, a0)))
+        turns.append((t, yaw_chain[k], dyaw, dur))
         t = t + dur
         p0, v0, a0 = p1, v1, a1
-    return MinimumJerkWaypoints(segments, final, name)
+    return MinimumJerkWaypoints(pieces, turns, [p[0] + p[4] for p in pieces], final, name)

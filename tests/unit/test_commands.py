@@ -16,7 +16,8 @@ from bridge.schemas import (
 )
 from quadctl.flight.references import ReferenceManager
 from quadctl.params import LimitParams
-from quadctl.trajectory import Helix, Hover
+from quadctl.state import Reference
+from quadctl.trajectory import Helix, Hover, transition
 
 DT = 0.002
 LIMITS = LimitParams()
@@ -176,24 +177,42 @@ def test_real_time_mode_switches_at_a_planned_future_time():
         m.close()
 
 
-def test_a_path_that_swings_out_of_the_volume_is_refused():
-    """Waypoints inside the volume whose smooth path passes outside it: refused, and the
-    vehicle keeps its hover."""
+def test_waypoints_on_the_edge_of_the_volume_are_flown_inside_it():
+    """The legs are straight and the corners cut inside them: waypoints on the edge of the
+    volume are taken, and the reference never leaves it."""
     m = ReferenceManager(Hover((90.0, 0.0, 5.0)), LIMITS, FlightVolume(), DT)
     try:
         fly(m, 0.0, 2)
         done = Outcome()
         points = (Waypoint((100.0, 0.0, 5.0)), Waypoint((100.0, 20.0, 5.0)))  # on the edge
         m.submit("waypoints", WaypointsCommand(points, 5.0), done)
-        fly_until(m, 2 * DT, done, 10)
-        ok, error = done.result
-        assert not ok and error.startswith("waypoints: the smooth path to point")
-        assert m.mode == "hover"
-        inside = WaypointsCommand((Waypoint((95.0, 0.0, 5.0)), Waypoint((95.0, 20.0, 5.0))), 5.0)
-        done = Outcome()
-        m.submit("waypoints", inside, done)
-        fly_until(m, 0.1, done, 10)
+        samples = fly_until(m, 2 * DT, done, 10)
         assert done.result == (True, None)
+        end = m.active.end_time
+        samples += fly(m, samples[-1][0] + DT, int((end - samples[-1][0]) / DT) + 10)
+        assert all(FlightVolume().contains(ref.position) for _, ref in samples)
+        assert max(ref.position[0] for _, ref in samples) <= 100.0
+    finally:
+        m.close()
+
+
+def test_a_path_that_swings_out_of_the_volume_is_refused():
+    """A reference rushing at the edge cannot turn onto a leg along it without swinging
+    past: refused, and the vehicle keeps its reference."""
+    rushing = transition(
+        Reference((90.0, 0.0, 5.0)), 0.0, Reference((99.0, 0.0, 5.0), (5.0, 0.0, 0.0)), 5.0
+    )
+    m = ReferenceManager(rushing, LIMITS, FlightVolume(), DT)
+    try:
+        t = rushing.end_time
+        fly(m, t, 2)
+        done = Outcome()
+        along = WaypointsCommand((Waypoint((99.0, 10.0, 5.0)), Waypoint((90.0, 10.0, 5.0))), 5.0)
+        m.submit("waypoints", along, done)
+        fly_until(m, t + 2 * DT, done, 10)
+        ok, error = done.result
+        assert not ok and error.startswith("waypoints: the smooth path to point 0 leaves")
+        assert m.active is rushing
     finally:
         m.close()
 

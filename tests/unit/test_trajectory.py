@@ -9,6 +9,7 @@ import pytest
 
 from quadctl.state import Reference, wrap_pi
 from quadctl.trajectory import (
+    PASS_SHARE,
     Chain,
     Helix,
     Hover,
@@ -102,12 +103,12 @@ def test_hover_rejects_non_finite():
 # --- waypoints -----------------------------------------------------------------------------
 
 
-def test_waypoints_are_c2_at_every_waypoint():
+def test_waypoints_are_c2_at_every_waypoint_and_piece():
     traj = waypoint_trajectory(REST, 1.0, SQUARE, speed=1.5, max_accel=3.0)
     assert isinstance(traj, MinimumJerkWaypoints)
     assert len(traj.waypoint_times) == len(SQUARE)
     eps = 1e-7
-    for tk in (traj.start_time, *traj.waypoint_times):
+    for tk in (*traj.breaks, *traj.waypoint_times):
         lo, hi = traj.sample(tk - eps), traj.sample(tk + eps)
         for field in ("position", "velocity", "acceleration"):
             a, b = np.array(getattr(lo, field)), np.array(getattr(hi, field))
@@ -123,14 +124,15 @@ def test_waypoints_derivatives_are_consistent():
     assert worst_a < 1e-3
 
 
-def test_waypoints_passed_exactly_at_their_times():
+def test_waypoints_passed_within_the_acceptance_radius_at_their_times():
     traj = waypoint_trajectory(REST, 0.5, SQUARE, speed=1.0)
     times = traj.waypoint_times
     assert all(b > a for a, b in zip((0.5, *times[:-1]), times, strict=True))
     for (pos, yaw), tk in zip(SQUARE, times, strict=True):
         ref = traj.sample(tk)
-        assert ref.position == pytest.approx(pos, abs=1e-9)
+        assert np.linalg.norm(np.subtract(ref.position, pos)) <= PASS_SHARE * 0.2 + 1e-12
         assert wrap_pi(ref.yaw - yaw) == pytest.approx(0.0, abs=1e-9)
+    assert traj.sample(times[-1]).position == SQUARE[-1][0]  # the last one exactly
     assert traj.end_time == times[-1]
 
 
@@ -243,7 +245,10 @@ def test_repeated_waypoints_do_not_produce_nan():
     traj = waypoint_trajectory(REST, 0.0, wps, speed=1.0)
     _, p, v, a, _ = dense(traj, 0.0, traj.end_time, n=2001)
     assert np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))
-    assert traj.sample(traj.waypoint_times[1]).position == pytest.approx((2.0, 0.0, 1.0))
+    first, again = traj.waypoint_times[:2]
+    assert first == again  # one corner, passed once
+    passed = np.subtract(traj.sample(again).position, (2.0, 0.0, 1.0))
+    assert np.linalg.norm(passed) <= PASS_SHARE * 0.2 + 1e-12
 
 
 @pytest.mark.parametrize(
