@@ -5,8 +5,10 @@ items) is flown like zenoh waypoints: consecutive waypoints at one speed and wit
 hold are one C2 waypoint trajectory through all of them; a hold stops at its waypoint
 for its time; a change of speed starts a new group; a takeoff climbs straight up; LAND and
 RTL end the mission (the commander lands or returns after it). Each item's arrival time
-is known from the plan, so "reached" is the moment the reference arrives there (the
-vehicle tracks it to millimetres, inside any acceptance radius).
+is known from the plan, so "reached" is the moment the reference passes it: the legs are
+straight, each corner rounded within the waypoint's acceptance radius (the item's, or the
+vehicle's `acceptance_radius` where the item has none), and the vehicle tracks the
+reference to millimetres.
 """
 
 from __future__ import annotations
@@ -66,14 +68,16 @@ def mission_trajectory(
     ground_z: float,
     from_ground: bool,
     takeoff_height: float,
+    acceptance_radius: float,
 ) -> MissionTrajectory:
     """The items from index `first` on, flown from the reference state `start` at
     t_start; `from_ground`: climb first (to the first waypoint's height, or
-    `takeoff_height`) when the mission does not begin with a takeoff."""
+    `takeoff_height`) when the mission does not begin with a takeoff. A waypoint without
+    an acceptance radius of its own has `acceptance_radius`."""
     pieces: list[tuple[float, Trajectory]] = []
     times: dict[int, float] = {}
     now, ref = t_start, start
-    group: list[tuple[int, Vec3, float]] = []  # (index, position, yaw) through at one speed
+    group: list[tuple[int, Vec3, float, float]] = []  # (index, position, yaw, radius)
     yaw = start.yaw
 
     def add(traj: Trajectory, t0: float) -> None:
@@ -85,8 +89,11 @@ def mission_trajectory(
     def flush() -> None:
         if not group:
             return
-        traj = waypoint_trajectory(ref, now, [(p, y) for _, p, y in group], speed, max_accel)
-        for (index, _, _), t in zip(group, traj.waypoint_times, strict=True):
+        traj = waypoint_trajectory(
+            ref, now, [(p, y) for _, p, y, _ in group], speed, max_accel,
+            acceptance_radius=[r for *_, r in group],
+        )  # fmt: skip
+        for (index, *_), t in zip(group, traj.waypoint_times, strict=True):
             times[index] = t
         add(traj, now)
         group.clear()
@@ -115,7 +122,7 @@ def mission_trajectory(
             times[index] = now
         elif item.kind == "waypoint":
             yaw = item.yaw if item.yaw is not None else yaw
-            group.append((index, item.position, yaw))
+            group.append((index, item.position, yaw, item.acceptance or acceptance_radius))
             if item.hold > 0.0:
                 flush()
                 add(Hover(ref.position, ref.yaw), now)
@@ -123,7 +130,7 @@ def mission_trajectory(
         else:  # land or rtl: fly over the landing point, the commander takes it from there
             if item.kind == "land" and item.position is not None:
                 above = (item.position[0], item.position[1], ref.position[2])
-                group.append((index, above, yaw))
+                group.append((index, above, yaw, acceptance_radius))
             flush()
             times[index] = now
             break

@@ -56,8 +56,8 @@ _CHECKS_PER_SEGMENT = 16
 def _check_path(
     traj: MinimumJerkWaypoints, t_start: float, volume: FlightVolume, field: str
 ) -> MinimumJerkWaypoints:
-    """Refuse a plan whose smooth path leaves the volume between its points (a quintic
-    through a waypoint at the edge can swing past it)."""
+    """Refuse a plan whose smooth path leaves the volume between its points (the legs and
+    corners keep inside the points' hull, but a lead-in from a moving start can swing out)."""
     times = (t_start, *traj.waypoint_times)
     for k, (a, b) in enumerate(itertools.pairwise(times)):
         for j in range(1, _CHECKS_PER_SEGMENT + 1):
@@ -131,13 +131,17 @@ def plan_flight(
         z = max(p[2], f.ground_z + cmd.height)
         home = cmd.home
         points = [((p[0], p[1], z), start.yaw), ((home[0], home[1], z), start.yaw)]
-        traj = waypoint_trajectory(start, t_start, points, cruise, limits.max_accel)
+        traj = waypoint_trajectory(
+            start, t_start, points, cruise, limits.max_accel,
+            acceptance_radius=limits.acceptance_radius,
+        )  # fmt: skip
         traj.name = "rtl"
         return traj
     if isinstance(cmd, MissionPlan):
         return mission_trajectory(
             cmd.items, cmd.start, start, t_start, cruise, limits.max_accel,
             limits.takeoff_speed, f.ground_z, cmd.from_ground, f.takeoff_height,
+            limits.acceptance_radius,
         )  # fmt: skip
     return None
 
@@ -175,7 +179,10 @@ def plan(
     if isinstance(cmd, WaypointsCommand):
         points = [(w.position, w.yaw) for w in cmd.waypoints]
         speed = min(cmd.speed, limits.max_speed)
-        traj = waypoint_trajectory(start, t_start, points, speed, limits.max_accel)
+        traj = waypoint_trajectory(
+            start, t_start, points, speed, limits.max_accel,
+            acceptance_radius=limits.acceptance_radius,
+        )  # fmt: skip
         return _check_path(traj, t_start, volume, "waypoints")
     if isinstance(cmd, TrajectoryCommand):
         if cmd.type == "hover":

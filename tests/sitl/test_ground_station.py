@@ -234,7 +234,7 @@ def test_parameters_listed_set_with_effect_refused_and_saved(vehicle, tmp_path):
     every = param.get_all_params()
     names = {p.name for p in every.float_params}
     assert {"ATT_GAMMA_R", "POS_ALPHA1", "MPC_XY_CRUISE", "MIS_TAKEOFF_ALT"} <= names
-    assert len(every.float_params) == 22 and not every.int_params
+    assert len(every.float_params) == 23 and not every.int_params
     param.set_param_float("MPC_XY_CRUISE", 1.5)
     assert param.get_param_float("MPC_XY_CRUISE") == pytest.approx(1.5)
     with pytest.raises(Exception):  # noqa: B017 - MAVSDK's ParamError, whatever its result

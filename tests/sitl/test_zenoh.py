@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
@@ -77,6 +78,15 @@ def send(endpoint: str, *args: str) -> subprocess.CompletedProcess:
     )
 
 
+def off_the_legs(points: np.ndarray, vertices) -> np.ndarray:
+    """Each point's distance from the polyline through `vertices`."""
+    best = np.full(len(points), np.inf)
+    for a, b in itertools.pairwise(np.asarray(vertices, dtype=float)):
+        u = np.clip((points - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + u[:, None] * (b - a)), axis=1))
+    return best
+
+
 def test_waypoints_from_quadctl_send_are_each_passed(flight):
     f = flight
     points = [(2.0, 0.0, 2.0), (2.0, 2.0, 3.0), (0.0, 2.0, 2.0)]
@@ -90,9 +100,11 @@ def test_waypoints_from_quadctl_send_are_each_passed(flight):
     time.sleep(0.5)  # a few simulated seconds of hover at the last point
     rec = f.finish()
     p = rec["position"]
-    for wp in points:
-        assert np.linalg.norm(p - wp, axis=1).min() <= 0.1, wp
+    for wp in points:  # corners are cut within the acceptance radius (0.2 m), the end is not
+        assert np.linalg.norm(p - wp, axis=1).min() <= 0.2, wp
     assert np.linalg.norm(p[-1] - points[-1]) <= 0.05
+    ref = rec["position_d"]  # the reference keeps to the legs from where it hovered
+    assert off_the_legs(ref, [ref[0], *points]).max() <= 0.2
     assert f.controller.summary()["commands_accepted"] == "1"
 
 

@@ -13,7 +13,7 @@ from bridge.schemas import DEFAULT_VOLUME, SchemaError
 from quadctl.flight.computer import FlightComputer
 from quadctl.flight.gcs import GcsServer, ParamError, ParameterStore, offboard
 from quadctl.flight.gcs.missions import RETRIES, RETRY_S
-from quadctl.flight.gcs.params import PARAMETERS, load
+from quadctl.flight.gcs.params import BY_NAME, PARAMETERS, load
 from quadctl.flight.modes import FlightState, Mode
 from quadctl.params import load_gains, load_vehicle
 from quadctl.state import VehicleState
@@ -250,6 +250,14 @@ def test_a_set_takes_effect_a_bad_one_is_refused_and_the_file_keeps_them(tmp_pat
     assert fresh.gains.alpha1 != 7.5
     ParameterStore(path).apply(fresh)
     assert fresh.gains.alpha1 == 7.5
+
+
+def test_nav_acc_rad_is_the_acceptance_radius_of_the_next_plans(link):
+    assert BY_NAME["NAV_ACC_RAD"].get(link.fc) == link.fc.limits.acceptance_radius == 0.2
+    (echo,) = of("PARAM_VALUE", link.send(link.gcs.param_set_encode(1, 1, b"NAV_ACC_RAD", 0.5, 9)))
+    assert echo.param_value == 0.5 and link.fc.limits.acceptance_radius == 0.5
+    out = link.send(link.gcs.param_set_encode(1, 1, b"NAV_ACC_RAD", -1.0, 9))
+    assert "outside [0, 50]" in texts(out) and link.fc.limits.acceptance_radius == 0.5
 
 
 def test_a_parameters_file_that_cannot_be_used_is_one_clear_error(tmp_path):

@@ -12,6 +12,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from quadctl.fleet.separation import sample_plan
+from quadctl.flight.mission import MissionItem, mission_trajectory
 from quadctl.params import LimitParams
 from quadctl.state import Reference, wrap_pi
 from quadctl.trajectory import DEFAULT_ACCEPTANCE_RADIUS, PASS_SHARE, waypoint_trajectory
@@ -217,6 +219,29 @@ def test_straight_on_through_collinear_waypoints_at_full_speed():
         assert traj.sample(tk).velocity == pytest.approx((2.0, 0.0, 0.0), abs=1e-9)
     p, _, _ = sampled(traj)
     assert np.abs(p[:, 1:] - (0.0, 2.0)).max() < 1e-12
+
+
+def test_a_missions_waypoints_are_passed_within_their_own_radius_or_the_vehicles():
+    items = (
+        MissionItem("waypoint", (0.0, 0.0, 3.0)),
+        MissionItem("waypoint", (5.0, 0.0, 3.0), acceptance=0.5),
+        MissionItem("waypoint", (5.0, 5.0, 3.0)),
+        MissionItem("waypoint", (0.0, 5.0, 3.0)),
+    )
+    start = Reference((0.0, 0.0, 3.0))
+    mission = mission_trajectory(items, 0, start, 0.0, 3.0, 4.0, 1.0, 0.0, False, 2.5, 0.2)
+    passed = [np.subtract(mission.sample(mission.item_times[i]).position, items[i].position)
+              for i in range(4)]  # fmt: skip
+    assert np.linalg.norm(passed, axis=1) == pytest.approx([0.0, 0.5 * PASS_SHARE, 0.18, 0.0])
+
+
+def test_the_fleets_separation_plan_follows_the_legs():
+    """The plan a vehicle publishes to the fleet is its reference sampled: on the legs."""
+    points = [(6.0, 0.0, 2.0), (6.0, 6.0, 4.0), (0.0, 6.0, 2.0)]
+    samples = sample_plan(fly(points, 4.0, 4.0, 0.2), 0.0, step=0.01)
+    p = np.array([s[1:] for s in samples])
+    assert polyline_distance(p, np.array([(0.0, 0.0, 2.0), *points])).max() <= 0.18 + SLACK
+    assert p[:, 0].max() <= 6.0 + SLACK and p[:, 1].min() >= -SLACK  # inside every corner
 
 
 def test_the_default_radius_is_the_vehicles():

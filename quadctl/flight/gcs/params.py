@@ -99,6 +99,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("MPC_ACC_HOR_MAX", "acceleration limit of plans, m/s²", 0.1, 20.0, _limit("max_accel")),
     _p("MPC_TKO_SPEED", "takeoff climb speed, m/s", 0.1, 5.0, _limit("takeoff_speed")),
     _p("MPC_LAND_SPEED", "landing descent speed, m/s", 0.1, 3.0, _limit("land_speed")),
+    _p("NAV_ACC_RAD", "waypoint acceptance radius, m", 0.0, 50.0, _limit("acceptance_radius")),
     _p("MPC_XY_CRUISE", "goto/mission speed, m/s", 0.1, 30.0, _attribute("fc.cruise")),
     _p("MIS_TAKEOFF_ALT", "takeoff height, m", 0.5, 100.0, _attribute("commander.takeoff_height")),
     _p("RTL_RETURN_ALT", "RTL climbs to, m", 0.5, 100.0, _attribute("commander.rtl_height")),
