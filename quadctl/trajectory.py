@@ -7,7 +7,7 @@ helix is also compiled (`helix_kernel`, from the same source) for the offline lo
 
 Every plan is C2 (position, velocity and acceleration continuous), so neither a new command
 nor a waypoint ever makes the reference jump. A waypoint path keeps to its straight legs,
-with smoothstep speed changes along them, and rounds each corner by one quintic inside the
+with jerk-limited speed changes along them, and rounds each corner by one quartic inside the
 triangle of its two legs, within the waypoint's acceptance radius; setpoints and transitions
 are single quintics (minimum-jerk from rest) with position, velocity and acceleration fixed
 at both ends.
@@ -45,9 +45,9 @@ DEFAULT_ACCEPTANCE_RADIUS = LimitParams().acceptance_radius
 #: The reference passes a waypoint within this share of its acceptance radius (the rest
 #: is the tracking error's).
 PASS_SHARE = 0.9
-#: A corner of half-length L flown at speed v through a turn θ (`_fly`: the quintic from
-#: L before the vertex to L after it at speed v, no acceleration at either end, lasting
-#: 2L/v) passes the vertex at 3/8·sin(θ/2)·L and peaks at 3/2·sin(θ/2)·v²/L in acceleration.
+#: A corner of half-length L flown at speed v through a turn θ (`_corner_coeffs`: from L
+#: before the vertex to L after it in 2L/v, the velocity turning along the smoothstep)
+#: passes the vertex at 3/8·sin(θ/2)·L and peaks at 3/2·sin(θ/2)·v²/L in acceleration.
 _CORNER_PASS = 0.375
 _CORNER_ACCEL = 1.5
 _ZERO = np.zeros(3)
@@ -240,15 +240,16 @@ def waypoint_trajectory(
     """C2 flight from the desired state `start` along the straight legs through `waypoints`
     (a list of (position, yaw)), ending at rest exactly on the last one.
 
-    Legs are flown straight, speeding up and slowing down by smoothstep speed changes at
-    most `speed` and `max_accel`. Each corner is a quintic inside the triangle of its two
-    legs (`_corner`), passing the waypoint within `PASS_SHARE` of its `acceptance_radius`
-    (one for all, or one per waypoint; 0 stops there) and slow enough for `max_accel`.
-    A moving start joins the first leg by one quintic within max(speed, |v|) and
+    Legs are flown straight, at most at `speed`, speeding up and slowing down by
+    jerk-limited speed changes at most `max_accel` (`_speed_change`). Each corner turns
+    the velocity smoothly from one leg to the next inside the triangle of the two legs
+    (`_corner_coeffs`), passing the waypoint within `PASS_SHARE` of its `acceptance_radius`
+    (one for all, or one per waypoint; 0 stops there) and slow enough for `max_accel`. A
+    moving start joins the first leg by one quintic within max(speed, |v|) and
     max(max_accel, |a|) (the least violating one for a start already speeding up at that
-    speed). Yaw turns the short way to each waypoint's yaw by the time it is
-    passed, with a minimum-jerk shape at most `max_yaw_rate` (rad/s) fast; legs are slowed
-    for it, and where that cannot be (a moving start, a repeated point) the turn ends late.
+    speed). Yaw turns the short way to each waypoint's yaw by the time it is passed, with a
+    minimum-jerk shape at most `max_yaw_rate` (rad/s) fast; legs are slowed for it, and
+    where that cannot be (a moving start, a repeated point) the turn ends late.
     """
     speed = _positive(speed, "speed")
     max_accel = _positive(max_accel, "max_accel")
@@ -351,10 +352,9 @@ def _route(verts, radii, turn_times, speed, accel, v_start) -> _Route:
         corner_speeds.append(min(v, caps[j - 1], caps[j]))
     half.append(0.0)
     first = min(max(float(np.dot(v_start, dirs[0])), 0.0), caps[0]) if dirs else 0.0
-    route = _Route(list(arr), dirs, lengths, caps, half, [])
-    straights = [route.straight(j) for j in range(len(dirs))]
-    route.speeds.extend(_node_speeds([first, *corner_speeds, 0.0], straights, accel))
-    return route
+    straights = [n - half[j] - half[j + 1] for j, n in enumerate(lengths)]
+    speeds = _node_speeds([first, *corner_speeds, 0.0], straights, accel)
+    return _Route(list(arr), dirs, lengths, caps, half, speeds)
 
 
 def _corner(d_in, d_out, len_in, len_out, radius, accel) -> tuple[float, float]:
@@ -387,7 +387,7 @@ def _lead_in(t: float, start: Reference, route: _Route, speed: float, accel: flo
     p0 = route.verts[0]
     v0 = np.array(_vec3(start.velocity, "start.velocity"))
     a0 = np.array(_vec3(start.acceleration, "start.acceleration"))
-    d = route.dirs[0] if route.dirs else np.zeros(3)
+    d = route.dirs[0] if route.dirs else _ZERO
     v1 = route.speeds[0] * d
     if not a0.any() and np.array_equal(v0, v1):
         return None
@@ -417,26 +417,35 @@ def _fly(t: float, route: _Route, lead, accel: float) -> tuple[list[_Piece], lis
         t += piece[4]
     for j, d in enumerate(route.dirs):
         joined = offset if j == 0 else 0.0  # the lead-in flew this much of the first leg
-        origin = route.verts[j] + (route.half[j] + joined) * d
+        origin = (route.verts[j] + (route.half[j] + joined) * d).tolist()
         w_in, w_out = route.speeds[j], route.speeds[j + 1]
         profile = _leg_profile(route.straight(j) - joined, w_in, w_out, route.caps[j], accel)
         for dur, s in profile:
-            pieces.append(_piece(t, dur, _along(origin, d, s)))
+            pieces.append(_piece(t, dur, _along(origin, d.tolist(), s)))
             t += dur
         half = route.half[j + 1]
-        if half > 0.0 and j + 1 < len(route.dirs):
+        if half > 0.0:
             dur = 2.0 * half / w_out
-            vertex, d_out = route.verts[j + 1], route.dirs[j + 1]
-            c = _quintic(vertex - half * d, w_out * d, _ZERO, vertex + half * d_out,
-                         w_out * d_out, _ZERO, np.float64(dur))  # fmt: skip
-            pieces.append(_piece(t, dur, c))
+            pieces.append(_piece(t, dur, _corner_coeffs(route, j + 1, w_out, dur)))
             times.append(t + 0.5 * dur)
             t += dur
         else:
             times.append(t)
-    if not route.dirs:
+    if not route.dirs:  # no leg: the one vertex is reached as the lead-in ends
         times[0] = t
     return pieces, times
+
+
+def _corner_coeffs(route: _Route, j: int, speed: float, dur: float) -> list[list[float]]:
+    """Per-axis coefficients of the corner at vertex j: from `half` before it to `half`
+    after, its velocity turning from speed·d_in to speed·d_out along the smoothstep
+    3u² − 2u³ (u = τ/dur, dur = 2·half/speed), so no acceleration at either end."""
+    d_in, d_out, half = route.dirs[j - 1], route.dirs[j], route.half[j]
+    entry = route.verts[j] - half * d_in
+    return [
+        [float(e), speed * a, 0.0, 2.0 * half * (b - a) / dur**3, -half * (b - a) / dur**4, 0.0]
+        for e, a, b in zip(entry, d_in.tolist(), d_out.tolist(), strict=True)
+    ]
 
 
 def _leg_profile(dist: float, v_in: float, v_out: float, v_cap: float, accel: float):
@@ -485,16 +494,29 @@ def _change_shape(dv: float, accel: float) -> tuple[float, float, float]:
 def _change_distance(v1: float, v2: float, accel: float) -> float:
     """Distance `_speed_change` from v1 to v2 covers (its acceleration is symmetric in
     time, so the mean speed is (v1 + v2)/2)."""
-    if v1 == v2:
-        return 0.0
-    _, ramp, hold = _change_shape(abs(v2 - v1), accel)
-    return 0.5 * (v1 + v2) * (2.0 * ramp + hold)
+    dv = abs(v2 - v1)
+    if dv >= 4.0 * accel * SPEED_RAMP_S / 3.0:  # ramps of SPEED_RAMP_S and a hold
+        duration = dv / accel + 2.0 * SPEED_RAMP_S / 3.0
+    else:  # two shorter ramps
+        duration = math.sqrt(3.0 * SPEED_RAMP_S * dv / accel)
+    return 0.5 * (v1 + v2) * duration
 
 
 def _reachable(v1: float, dist: float, accel: float) -> float:
-    """The highest speed a `_speed_change` from v1 reaches within `dist`."""
-    top = math.sqrt(v1 * v1 + 2.0 * accel * dist)  # at `accel` throughout
-    return _bisect(lambda v: _change_distance(v1, v, accel) <= dist, v1, top)
+    """The highest speed a `_speed_change` from v1 reaches within `dist` (`_change_distance`
+    solved for v2)."""
+    ramp = SPEED_RAMP_S
+    if dist >= (2.0 * v1 + 4.0 * accel * ramp / 3.0) * ramp:  # with a hold: a quadratic
+        b = 2.0 * accel * ramp / 3.0
+        return 0.5 * (-b + math.sqrt((2.0 * v1 - b) ** 2 + 8.0 * accel * dist))
+    # without: (v1 + dv/2)·√(3·ramp·dv/accel) = dist, the cubic x³ + p·x + q = 0 in x = √dv
+    p, q = 2.0 * v1, -2.0 * dist / math.sqrt(3.0 * ramp / accel)
+    if p == 0.0:
+        x = (-q) ** (1.0 / 3.0)
+    else:
+        root = math.sqrt(p / 3.0)
+        x = -2.0 * root * math.sinh(math.asinh(1.5 * q / (p * root)) / 3.0)
+    return v1 + x * x
 
 
 def _bisect(ok, lo: float, hi: float) -> float:
@@ -513,7 +535,7 @@ def _along(origin, direction, s: list[float]) -> list[list[float]]:
 def _piece(t0: float, dur: float, coeffs, state=None) -> _Piece:
     """A piece from per-axis position coefficients c0..c5, with its derivatives'; `state`
     (p, v, a) puts its start values in exactly (2·(a/2) is not a when a/2 underflows)."""
-    pc = tuple(tuple(float(c) for c in row) for row in np.asarray(coeffs))
+    pc = tuple(tuple(map(float, row)) for row in coeffs)
     vc = tuple((r[1], 2 * r[2], 3 * r[3], 4 * r[4], 5 * r[5]) for r in pc)
     ac = tuple((2 * r[2], 6 * r[3], 12 * r[4], 20 * r[5]) for r in pc)
     if state is not None:
