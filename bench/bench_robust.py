@@ -31,7 +31,7 @@ from quadctl.params import load_gains
 CAMPAIGNS = Path(__file__).resolve().parent.parent / "campaigns"
 SPEC = str(CAMPAIGNS / "robustness.toml")
 BEFORE = CAMPAIGNS / "gains_robust_switching.toml"
-AFTER = (CAMPAIGNS / "gains_feedforward.toml", CAMPAIGNS / "gains_robust.toml")
+AFTER = (CAMPAIGNS / "gains_robust.toml", CAMPAIGNS / "gains_robust_tuned_p95.toml")
 WINDOWS = ((0, 1), (1, 3), (3, 10), (10, 30))
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 
-FEEDFORWARD = Path(__file__).parents[2] / "campaigns" / "gains_feedforward.toml"
+FEEDFORWARD = Path(__file__).parents[2] / "campaigns" / "gains_robust.toml"
 
 
 def peak(gains, vehicle) -> float:
