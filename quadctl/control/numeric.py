@@ -15,35 +15,19 @@ NaNs and signed zeros (min/max) and in the last bit of about one result in 200 (
 CPython computes its own correctly rounded norm); an ISMC amplifies such a bit. `x ** 2`
 is another: CPython's pow(x, 2.0) and x * x differ in the last bit for about one x in
 1,200, so the packers compute every square of a parameter in Python, as the laws did.
-The three functions of `quadctl.state` are compiled from their one source (math.fmod,
-which numba lacks, is given to it as np.fmod: both are exact).
+The three functions of `quadctl.state` are compiled from their one source in
+`quadctl.state_kernels` (which gives nopython code math.fmod too) and passed on from here.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-from numba import njit, types
-from numba.extending import overload
+from numba import njit
 
-from quadctl import state as _state
+from quadctl.state_kernels import elapsed, rotation, wrap_pi
 
-
-@overload(math.fmod)
-def _fmod(x, y):  # math.fmod for nopython code: exact, as the C library's fmod
-    if isinstance(x, types.Float) and isinstance(y, types.Float):
-
-        def impl(x, y):
-            return np.fmod(x, y)
-
-        return impl
-    return None
-
-
-wrap_pi = njit(cache=True)(_state.wrap_pi)
-elapsed = njit(cache=True)(_state.elapsed)
-rotation = njit(cache=True)(_state.rotation)
+__all__ = ["clamp", "elapsed", "elapsed_since", "hypot", "py_max", "py_min", "rotation", "wrap_pi"]
 
 
 @njit(cache=True)
