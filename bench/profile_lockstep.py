@@ -80,7 +80,7 @@ PLANT_PIECES = [
     ("quadctl.model.dynamics", "Quadrotor", "step", "  model (RK4)"),
     ("plant.daemon", "SimulatedVehicle", "send_state", "send the state"),
     ("quadctl.model.dynamics", "Quadrotor", "state", "  the state"),
-    ("plant.daemon", None, "specific_force", "  specific force"),
+    ("quadctl.model.dynamics", "Quadrotor", "specific_force", "  specific force (kernel)"),
     ("bridge.mavlink", None, "encode_hil_state", "  encode HIL_STATE"),
     ("bridge.link", "Link", "send", "  sendto"),
     ("plant.daemon", "PlantDaemon", "_heartbeat", "heartbeat check"),
@@ -155,7 +155,6 @@ def warm(seconds: float = 10.0) -> None:
     os.environ.setdefault("MAVLINK20", "1")
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
-    from plant.daemon import specific_force
     from quadctl.flight.computer import EstimatorSettings, FlightComputer
     from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
@@ -181,7 +180,7 @@ def warm(seconds: float = 10.0) -> None:
             t0 = clock()
             state = plant.state()
             t1 = clock()
-            force = specific_force(plant)
+            force = plant.specific_force()
             t2 = clock()
             frame = wire.encode_hil_state(plant_mav, ltp, state, force)
             t3 = clock()

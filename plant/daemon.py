@@ -56,7 +56,7 @@ from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import Quadrotor
 from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
 from quadctl.record import TruthRecorder
-from quadctl.state import Vec3, rotation
+from quadctl.state import ZERO3, Vec3
 
 PLANT_PORT = 4560
 COMPONENT = wire.mavlink2.MAV_COMP_ID_USER1  # the simulator, beside the autopilot (1)
@@ -97,27 +97,6 @@ class PlantSettings:
     spin: float = SPIN_S  # real time: busy-wait before each deadline, s
     out: str | None = None  # stream the true state of every step here (plant.npy)
     accelerometer: bool = True  # False: xacc/yacc/zacc stay 0, as from a plant without one
-
-
-def specific_force(plant: Quadrotor) -> tuple[float, float, float]:
-    """What an accelerometer reads, body FLU (m/s²): f = Rᵀ(η)(v̇ + g z₃) at the plant's
-    state. With v̇ of (1d) that is (u_th/m) z₃ + Rᵀ(η)(Δf_o + ground − d_p v/m): only the
-    thrust, the drag, the disturbance and what the ground supports, not the whole
-    derivative (standing on the ground, the accelerometer reads +g up)."""
-    x = plant.x
-    veh = plant.vehicle
-    m = veh.mass
-    dx, dy, dz = veh.translational_drag
-    do, ground = plant.disturbance_outer, plant.ground.support
-    ax = do[0] + ground[0] - dx * x[9] / m
-    ay = do[1] + ground[1] - dy * x[10] / m
-    az = do[2] + ground[2] - dz * x[11] / m
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
-    return (  # Rᵀ a: the columns of R are the body axes in the world frame
-        r00 * ax + r10 * ay + r20 * az,
-        r01 * ax + r11 * ay + r21 * az,
-        r02 * ax + r12 * ay + r22 * az + plant.wrench(plant.omega)[0] / m,
-    )
 
 
 def _percentile(values, q: float) -> float | None:
@@ -303,7 +282,7 @@ class SimulatedVehicle:
     def send_state(self) -> None:
         plant = self.plant
         state = plant.state()
-        force = specific_force(plant) if self.cfg.accelerometer else (0.0, 0.0, 0.0)
+        force = plant.specific_force() if self.cfg.accelerometer else ZERO3
         self._frame = self._encode(self.mav, self.ltp, state, force)
         self._awaited = wire.sim_time_usec(state.t)
         self.answered = False

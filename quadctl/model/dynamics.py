@@ -26,6 +26,8 @@ as Python's math), over explicit state, callable from Python and from other ``@n
     wrench(omega, P) -> float64[5]                          [u_th, τ_φ, τ_θ, τ_ψ, J_r Σ sᵢωᵢ]
     derivative_into(x, wrench, d_inner, d_outer, P, out) -> None    (1)–(4); out: float64[12]
     derivative(x, wrench, d_inner, d_outer, P) -> float64[12]
+    specific_force_into(x, wrench, d_outer, support, P, out) -> None    what an
+        accelerometer reads, body FLU; out: float64[3]
     step(x, omega, omega_cmd, d_inner, d_outer, dt, substeps, P, G, support, work) -> None
         one control period in place: x float64[12], omega (motor speeds) float64[4],
         support float64[3] (out: what the ground gave, `ground_contact`), work a scratch
@@ -71,6 +73,7 @@ from quadctl.airframe import allocation_matrix
 from quadctl.model.ground import G_SIZE, Ground, ground_contact
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
+from quadctl.state_kernels import rotation
 
 STATE_SIZE = 12
 
@@ -231,6 +234,22 @@ def derivative(x, wrench, d_inner, d_outer, P):
     return out
 
 
+@njit(cache=True)
+def specific_force_into(x, wrench, d_outer, support, P, out):
+    """out = what an accelerometer reads, body FLU (m/s²): f = Rᵀ(η)(v̇ + g z₃) at state x.
+    With v̇ of (1d) that is (u_th/m) z₃ + Rᵀ(η)(Δf_o + support − d_p v/m): the thrust, the
+    drag, the disturbance and what the ground supports (`ground_contact`), not the whole
+    derivative (standing on the ground, the accelerometer reads +g up)."""
+    m = P[P_MASS]
+    ax = d_outer[0] + support[0] - P[P_DX] * x[9] / m
+    ay = d_outer[1] + support[1] - P[P_DY] * x[10] / m
+    az = d_outer[2] + support[2] - P[P_DZ] * x[11] / m
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
+    out[0] = r00 * ax + r10 * ay + r20 * az  # Rᵀ a: the columns of R are the body axes
+    out[1] = r01 * ax + r11 * ay + r21 * az
+    out[2] = r02 * ax + r12 * ay + r22 * az + wrench[0] / m
+
+
 # The scratch array of `step`: target, mid and end motor speeds; the wrenches at the start,
 # middle and end of a substep; the RK4 stages k1..k4 and the stage state.
 _W_TARGET, _W_MID, _W_END = 0, 4, 8
@@ -313,12 +332,14 @@ _F5 = types.UniTuple(float64, 5)
 _F12 = types.UniTuple(float64, 12)
 _VEC = float64[::1]
 
-# The shell's buffer: the state, the motor speeds, the ground's support, dt and substeps,
-# the packed vehicle and ground, and the scratch of `step`.
+# The shell's buffer: the state, the motor speeds, the ground's support, the disturbances of
+# the last step, dt and substeps, the packed vehicle and ground, and the scratch of `step`.
 _B_X = 0
 _B_OMEGA = _B_X + STATE_SIZE
 _B_SUPPORT = _B_OMEGA + 4
-_B_DT = _B_SUPPORT + 3
+_B_D_INNER = _B_SUPPORT + 3
+_B_D_OUTER = _B_D_INNER + 3
+_B_DT = _B_D_OUTER + 3
 _B_SUBSTEPS = _B_DT + 1
 _B_P = _B_SUBSTEPS + 1
 _B_G = _B_P + P_SIZE
@@ -328,6 +349,12 @@ _B_SIZE = _B_WORK + STEP_WORK_SIZE
 
 @njit(void(_VEC, *(float64,) * 10), cache=True)
 def _py_step(buf, w1, w2, w3, w4, i1, i2, i3, o1, o2, o3):
+    buf[_B_D_INNER] = i1
+    buf[_B_D_INNER + 1] = i2
+    buf[_B_D_INNER + 2] = i3
+    buf[_B_D_OUTER] = o1
+    buf[_B_D_OUTER + 1] = o2
+    buf[_B_D_OUTER + 2] = o3
     step(
         buf[_B_X : _B_X + STATE_SIZE],
         buf[_B_OMEGA : _B_OMEGA + 4],
@@ -341,6 +368,21 @@ def _py_step(buf, w1, w2, w3, w4, i1, i2, i3, o1, o2, o3):
         buf[_B_SUPPORT : _B_SUPPORT + 3],
         buf[_B_WORK : _B_WORK + STEP_WORK_SIZE],
     )
+
+
+@njit(_F3(_VEC), cache=True)
+def _py_specific_force(buf):
+    P = buf[_B_P : _B_P + P_SIZE]
+    out = np.empty(3)
+    specific_force_into(
+        buf[_B_X : _B_X + STATE_SIZE],
+        wrench(buf[_B_OMEGA : _B_OMEGA + 4], P),
+        buf[_B_D_OUTER : _B_D_OUTER + 3],
+        buf[_B_SUPPORT : _B_SUPPORT + 3],
+        P,
+        out,
+    )
+    return (out[0], out[1], out[2])
 
 
 @njit(_F4(_F4, _VEC), cache=True)
@@ -374,9 +416,11 @@ def _floats(v) -> tuple:
 class Quadrotor:
     """Rigid-body quadrotor stepped one control period at a time: reset() / step(ω_cmd).
 
-    The Python shell of the kernels: `x` (list, the state X) and `omega` (list, the motor
-    speeds) read and write views of one float64 buffer the kernels update in place; `P`
-    is the packed vehicle, `ground.G` the packed ground (`pack_vehicle`, `pack_ground`)."""
+    The Python shell of the kernels: `x` (list, the state X), `omega` (list, the motor
+    speeds) and the disturbances of the last step read and write views of one float64
+    buffer the kernels update in place (`state_array` is the state's view itself, for
+    kernels); `P` is the packed vehicle, `ground.G` the packed ground (`pack_vehicle`,
+    `pack_ground`)."""
 
     def __init__(self, vehicle: VehicleParams, dt: float, substeps: int = 1):
         if dt <= 0 or substeps < 1:
@@ -387,6 +431,9 @@ class Quadrotor:
         buf = self._buf = np.zeros(_B_SIZE)
         self._x = buf[_B_X : _B_X + STATE_SIZE]
         self._omega = buf[_B_OMEGA : _B_OMEGA + 4]
+        self._d_inner = buf[_B_D_INNER : _B_D_INNER + 3]
+        self._d_outer = buf[_B_D_OUTER : _B_D_OUTER + 3]
+        self.state_array = self._x  # X itself (float64[12], stepped in place), for kernels
         buf[_B_DT] = dt
         buf[_B_SUBSTEPS] = substeps
         self.P = buf[_B_P : _B_P + P_SIZE]
@@ -414,13 +461,33 @@ class Quadrotor:
     def omega(self, value: Sequence[float]) -> None:
         self._omega[:] = value
 
+    @property
+    def disturbance_inner(self) -> Vec3:
+        """Δf_I of the last step, rad/s²."""
+        d = self._d_inner.tolist()
+        return (d[0], d[1], d[2])
+
+    @disturbance_inner.setter
+    def disturbance_inner(self, value: Vec3) -> None:
+        self._d_inner[:] = value
+
+    @property
+    def disturbance_outer(self) -> Vec3:
+        """Δf_o of the last step, m/s²."""
+        d = self._d_outer.tolist()
+        return (d[0], d[1], d[2])
+
+    @disturbance_outer.setter
+    def disturbance_outer(self, value: Vec3) -> None:
+        self._d_outer[:] = value
+
     def reset(self, x: Sequence[float] | None = None, omega: Sequence[float] | None = None) -> None:
         """Start at state `x` (default: all zero, as in section IV) with motors at `omega`."""
         self.t = 0.0
         self._x[:] = 0.0 if x is None else x
         self._omega[:] = 0.0 if omega is None else omega
-        self.disturbance_inner: Vec3 = ZERO3
-        self.disturbance_outer: Vec3 = ZERO3
+        self._d_inner[:] = 0.0
+        self._d_outer[:] = 0.0
         self.ground.support = ZERO3
 
     def clip(self, omega_cmd) -> list[float]:
@@ -441,9 +508,13 @@ class Quadrotor:
         w1, w2, w3, w4 = omega_cmd
         i1, i2, i3 = d_inner
         o1, o2, o3 = d_outer
-        self.disturbance_inner, self.disturbance_outer = d_inner, d_outer
         _py_step(self._buf, w1, w2, w3, w4, i1, i2, i3, o1, o2, o3)
         self.t += self.dt
+
+    def specific_force(self) -> Vec3:
+        """What an accelerometer reads now, body FLU (m/s²): `specific_force_into` at the
+        state, motor speeds, ground support and outer disturbance of the last step."""
+        return _py_specific_force(self._buf)
 
     def wrench_of(self, omega_cmd) -> tuple[float, float, float, float, float]:
         """The wrench of a motor command, clipped to the motor limits as `step` does."""

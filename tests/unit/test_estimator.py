@@ -6,7 +6,6 @@ import numpy as np
 
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
-from plant.daemon import specific_force
 from quadctl.control import CascadedController
 from quadctl.flight.estimator import StateEstimator, accelerometer_acceleration
 from quadctl.model.dynamics import Quadrotor
@@ -24,7 +23,7 @@ def fly_measured(vehicle, gains, seconds=6.0):
     accel = (0.0, 0.0, 0.0)
     for _ in range(round(seconds / ctrl.dt)):
         true = plant.state()
-        frame = wire.encode_hil_state(mav, ltp, true, specific_force(plant))
+        frame = wire.encode_hil_state(mav, ltp, true, plant.specific_force())
         values = wire.HIL_STATE.unpack(frame)
         measured = wire.state_from_hil_state(values, ltp)
         yield true, measured, accel

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from bridge.schemas import SetpointCommand
-from plant.daemon import specific_force
 from quadctl.flight.computer import FlightComputer
 from quadctl.model.dynamics import Quadrotor
 from quadctl.offline.simulate import RunSettings, fly_offline
@@ -128,7 +127,7 @@ def test_specific_force_is_the_models_acceleration_seen_from_the_body():
         )
         accel = np.add(d[9:12], (0.0, 0.0, VEHICLE.gravity))
         expected = np.array(rotation(tuple(x[:3]))).T @ accel
-        assert specific_force(plant) == pytest.approx(expected, abs=1e-9)
+        assert plant.specific_force() == pytest.approx(expected, abs=1e-9)
 
 
 def test_specific_force_at_hover_and_tilted():
@@ -136,14 +135,14 @@ def test_specific_force_at_hover_and_tilted():
     w = VEHICLE.hover_omega
     plant.reset(omega=[w] * 4)
     plant.step([w] * 4)
-    assert specific_force(plant) == pytest.approx((0.0, 0.0, VEHICLE.gravity), abs=1e-6)
+    assert plant.specific_force() == pytest.approx((0.0, 0.0, VEHICLE.gravity), abs=1e-6)
     # Free fall reads zero, whatever the attitude.
     x = [0.3, -0.2, 1.0] + [0.0] * 9
     plant.reset(x=x, omega=[0.0] * 4)
-    assert specific_force(plant) == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    assert plant.specific_force() == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
     # Motors on, tilted: the thrust stays on the body z axis, drag aside.
     plant.reset(x=x, omega=[w] * 4)
-    fx, fy, fz = specific_force(plant)
+    fx, fy, fz = plant.specific_force()
     assert (fx, fy) == pytest.approx((0.0, 0.0), abs=1e-6)
     assert fz == pytest.approx(VEHICLE.gravity, rel=1e-6)
     assert math.isfinite(fz)

@@ -37,6 +37,7 @@ from quadctl.model.dynamics import (
 )
 from quadctl.model.ground import G_FRICTION, G_HEIGHT, G_MASS, pack_ground
 from quadctl.params import MotorParams, load_vehicle
+from quadctl.state import rotation
 
 ROOT = Path(__file__).parents[2]
 DT = 0.002
@@ -56,6 +57,43 @@ def test_the_packed_parameters_follow_their_index_constants():
     np.testing.assert_array_equal(P[P_ALLOC : P_ALLOC + 16].reshape(4, 4), allocation_matrix(veh))
     assert G[G_HEIGHT] == veh.ground.height and G[G_FRICTION] == veh.ground.friction
     assert G[G_MASS] == veh.mass
+
+
+def specific_force_in_python(plant: Quadrotor) -> tuple[float, float, float]:
+    """The plant's accelerometer as plant/daemon.py computed it before the kernel:
+    Rᵀ(η)(Δf_o + support − d_p v/m) + (u_th/m) z₃, in Python."""
+    x, veh = plant.x, plant.vehicle
+    m = veh.mass
+    dx, dy, dz = veh.translational_drag
+    do, ground = plant.disturbance_outer, plant.ground.support
+    ax = do[0] + ground[0] - dx * x[9] / m
+    ay = do[1] + ground[1] - dy * x[10] / m
+    az = do[2] + ground[2] - dz * x[11] / m
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation((x[0], x[1], x[2]))
+    return (
+        r00 * ax + r10 * ay + r20 * az,
+        r01 * ax + r11 * ay + r21 * az,
+        r02 * ax + r12 * ay + r22 * az + plant.wrench(plant.omega)[0] / m,
+    )
+
+
+def test_the_specific_force_kernel_is_the_python_formula_bit_for_bit(vehicle):
+    """At random states, motor speeds, disturbances and ground support, and along a
+    take-off, a hover in gusts and a drop onto the ground."""
+    rng = np.random.default_rng(12)
+    plant = Quadrotor(vehicle, 0.002)
+    for _ in range(400):
+        x = rng.uniform(-1.0, 1.0, 12) * [1.5, 1.5, 9.0, 5, 5, 5, 100, 100, 100, 20, 20, 20]
+        plant.reset(x=list(x), omega=list(rng.uniform(0.0, 1100.0, 4)))
+        plant.disturbance_outer = tuple(rng.uniform(-3, 3, 3))
+        plant.ground.support = tuple(rng.uniform(-10, 10, 3))
+        assert plant.specific_force() == specific_force_in_python(plant)
+    plant.reset()
+    for n in range(1500):
+        w = 1.2 * vehicle.hover_omega if n < 250 else 0.0
+        plant.step((w, w, w, w), (0.0, 0.0, 0.0), tuple(rng.uniform(-2, 2, 3)))
+        assert plant.specific_force() == specific_force_in_python(plant)
+    assert plant.x[8] == 0.0 and plant.ground.support != (0.0, 0.0, 0.0)  # it landed
 
 
 def test_the_derivative_at_a_nonzero_state_is_eqs_1_to_5_worked_by_hand():

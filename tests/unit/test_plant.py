@@ -290,7 +290,6 @@ def test_mirrored_rotor_commands_give_mirrored_flights(vehicle):
 def test_resting_on_the_ground_is_a_quiet_equilibrium(vehicle):
     """Motors off or idle on the ground: every step returns the same state, and the
     accelerometer reads +g up (the ground carries the weight)."""
-    from plant.daemon import specific_force
 
     plant = Quadrotor(vehicle, DT)
     for omega in ((0.0,) * 4, (vehicle.motors.idle_speed,) * 4):
@@ -298,7 +297,7 @@ def test_resting_on_the_ground_is_a_quiet_equilibrium(vehicle):
         for _ in range(2500):  # 5 s
             plant.step(omega)
         assert plant.x == [0.0] * 12
-        assert specific_force(plant) == pytest.approx((0.0, 0.0, vehicle.gravity), abs=1e-6)
+        assert plant.specific_force() == pytest.approx((0.0, 0.0, vehicle.gravity), abs=1e-6)
 
 
 def test_a_drop_lands_without_bouncing_or_sliding(vehicle):

@@ -16,7 +16,6 @@ import pytest
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
 from bridge.impair import Impairment, LinkImpairer
-from plant.daemon import specific_force
 from quadctl.control import CascadedController
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.estimator import (
@@ -43,7 +42,7 @@ def helix_flight(vehicle, gains, seconds: float, scenario_gust=None):
     for _ in range(round(seconds / DT)):
         s = plant.state()
         ref = path.sample(s.t)
-        out.append((s, ref, specific_force(plant)))
+        out.append((s, ref, plant.specific_force()))
         plant.step(ctrl.step(s, ref).omega, (0.0, 0.0, 0.0), scenario_gust or (0.0, 0.0, 0.0))
     return out
 
@@ -237,10 +236,10 @@ def test_the_flight_computer_predicts_to_the_time_asked(vehicle, tuned):
     plant = Quadrotor(vehicle, DT)
     plant.reset(x=[0.0] * 8 + [2.0] + [0.0] * 3, omega=[vehicle.hover_omega] * 4)
     for _ in range(50):
-        fc.measure(plant.state(), specific_force(plant))
+        fc.measure(plant.state(), plant.specific_force())
         plant.step(fc.command(plant.t).omega)
     newest = plant.state()
-    fc.measure(newest, specific_force(plant))
+    fc.measure(newest, plant.specific_force())
     fc.command(newest.t + 10 * DT)
     assert fc.horizon() == pytest.approx(10 * DT)
     assert fc.seen.t == pytest.approx(newest.t + 10 * DT)
@@ -326,7 +325,7 @@ def test_the_estimator_falls_back_to_the_model(vehicle, tuned):
         err = []
         for _ in range(2500):
             true = plant.state()
-            f = (0.0, 0.0, 0.0) if zero else specific_force(plant)
+            f = (0.0, 0.0, 0.0) if zero else plant.specific_force()
             values = wire.HIL_STATE.unpack(wire.encode_hil_state(mav, ltp, true, f))
             est = fc.measure(
                 wire.state_from_hil_state(values, ltp), wire.specific_force_from(values)
