@@ -167,7 +167,7 @@ def geodetic_to_enu(
     return (float(e), float(n), float(u))
 
 
-def _quadratic(c: tuple[float, ...], x: float, y: float, z: float) -> float:
+def quadratic(c: tuple[float, ...], x: float, y: float, z: float) -> float:
     """c · [1, x, y, z, x², y², z², xy, xz, yz], in Horner-like form."""
     return (
         c[0]
@@ -181,6 +181,18 @@ def _quadratic_terms(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.stack([np.ones_like(x), x, y, z, x * x, y * y, z * z, x * y, x * z, y * z], 1)
 
 
+# The layout of `LocalTangentPlane.packed` (float64[LTP_SIZE]), for compiled conversions
+# (`bridge.wire_kernels`): the radius, the home point (lat, lon, alt), the span of the
+# geodetic offsets (lat, lon, alt), then the ten coefficients of `quadratic` for each
+# output: ENU -> lat, lon, alt, and geodetic -> e, n, u.
+LTP_RADIUS = 0
+LTP_HOME = 1
+LTP_GEO_SPAN = 4
+LTP_TO_GEO = 7
+LTP_TO_ENU = 37
+LTP_SIZE = 67
+
+
 class LocalTangentPlane:
     """Fast local ENU <-> geodetic around one home point, for the 500 Hz message path.
 
@@ -188,7 +200,7 @@ class LocalTangentPlane:
     fitted once by least squares to pymap3d on a 9×9×9 grid spanning ±`radius` in e, n
     and u. Inside that cube the neglected third-order terms are ~d³/R_earth² (< 1 µm at
     200 m; the tests require < 1 mm against pymap3d); outside it, both directions fall
-    back to pymap3d.
+    back to pymap3d. `packed` holds the same numbers for compiled code (LTP_* layout).
     """
 
     def __init__(self, home: Home = DEFAULT_HOME, radius: float = 250.0):
@@ -207,6 +219,10 @@ class LocalTangentPlane:
         to_enu = np.linalg.lstsq(inverse, np.stack([e, n, u], 1), rcond=None)[0]
         self._to_geo = tuple(tuple(float(c) for c in col) for col in to_geo.T)
         self._to_enu = tuple(tuple(float(c) for c in col) for col in to_enu.T)
+        self.packed = np.array(
+            [self.radius, home.lat_deg, home.lon_deg, home.alt_m, *self._geo_span,
+             *(c for col in self._to_geo for c in col), *(c for col in self._to_enu for c in col)]
+        )  # fmt: skip
 
     def to_geodetic(self, e: float, n: float, u: float) -> Vec3:
         """Local ENU (m) -> (lat_deg, lon_deg, alt_m)."""
@@ -217,9 +233,9 @@ class LocalTangentPlane:
         c_lat, c_lon, c_alt = self._to_geo
         h = self.home
         return (
-            h.lat_deg + _quadratic(c_lat, x, y, z),
-            h.lon_deg + _quadratic(c_lon, x, y, z),
-            h.alt_m + _quadratic(c_alt, x, y, z),
+            h.lat_deg + quadratic(c_lat, x, y, z),
+            h.lon_deg + quadratic(c_lon, x, y, z),
+            h.alt_m + quadratic(c_alt, x, y, z),
         )
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> Vec3:
@@ -232,7 +248,7 @@ class LocalTangentPlane:
         if abs(x) > 1.0 or abs(y) > 1.0 or abs(z) > 1.0:
             return geodetic_to_enu(lat_deg, lon_deg, alt_m, h)
         c_e, c_n, c_u = self._to_enu
-        return (_quadratic(c_e, x, y, z), _quadratic(c_n, x, y, z), _quadratic(c_u, x, y, z))
+        return (quadratic(c_e, x, y, z), quadratic(c_n, x, y, z), quadratic(c_u, x, y, z))
 
 
 # --- MAVLink integer fields -------------------------------------------------------------
@@ -301,6 +317,9 @@ def mm_to_m(value: int) -> float:
 
 
 mps_to_cmps = int_field(100.0, 16, doc="m/s -> cm/s (int16), e.g. HIL_STATE vx/vy/vz.")
+speed_to_cmps = int_field(
+    100.0, 16, False, doc="m/s -> cm/s (uint16), e.g. HIL_STATE_QUATERNION's airspeeds."
+)
 
 
 def cmps_to_mps(value: int) -> float:

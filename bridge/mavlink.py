@@ -44,7 +44,7 @@ from bridge.frames import (
     quaternion_ned_to_enu,
     quaternion_to_euler,
     rad_to_cdeg,
-    to_int_field,
+    speed_to_cmps,
 )
 from quadctl.state import Vec3, VehicleState
 
@@ -212,7 +212,7 @@ def encode_hil_state_quaternion(
         q_ned = (-q_ned[0], -q_ned[1], -q_ned[2], -q_ned[3])
     p, q, r = s.rates
     v = s.velocity
-    speed = to_int_field(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), 100.0, 16, False)
+    speed = speed_to_cmps(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
     return HIL_STATE_QUATERNION.pack(
         mav,
         (
