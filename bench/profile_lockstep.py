@@ -79,9 +79,10 @@ PLANT_PIECES = [
     ("plant.daemon", "SimulatedVehicle", "step", "step"),
     ("quadctl.model.dynamics", "Quadrotor", "step", "  model (RK4)"),
     ("plant.daemon", "SimulatedVehicle", "send_state", "send the state"),
-    ("quadctl.model.dynamics", "Quadrotor", "state", "  the state"),
     ("quadctl.model.dynamics", "Quadrotor", "specific_force", "  specific force (kernel)"),
-    ("bridge.mavlink", None, "encode_hil_state", "  encode HIL_STATE"),
+    ("bridge.wire_kernels", "StateEncoder", "encode", "  encode HIL_STATE"),
+    ("bridge.wire_kernels", None, "write_hil_state", "    the kernel (fields, frame, CRC)"),
+    ("bridge.mavlink", None, "encode_hil_state", "    Python (states the kernel refuses)"),
     ("bridge.link", "Link", "send", "  sendto"),
     ("plant.daemon", "PlantDaemon", "_heartbeat", "heartbeat check"),
 ]
@@ -155,6 +156,7 @@ def warm(seconds: float = 10.0) -> None:
     os.environ.setdefault("MAVLINK20", "1")
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
+    from bridge.wire_kernels import StateEncoder
     from quadctl.flight.computer import EstimatorSettings, FlightComputer
     from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
@@ -162,6 +164,7 @@ def warm(seconds: float = 10.0) -> None:
     vehicle = load_vehicle()
     fc = FlightComputer(vehicle, load_gains("tuned", 1), "helix", estimator=EstimatorSettings())
     plant, ltp, omega_max = Quadrotor(vehicle, fc.dt), LocalTangentPlane(DEFAULT_HOME), 1100.0
+    encoder = StateEncoder(ltp)
     plant_mav, ctrl_mav = wire.new_mavlink(1, 1), wire.new_mavlink(1, 1)
     decoder = wire.Decoder(ctrl_mav)
     times: dict[str, list[int]] = collections.defaultdict(list)
@@ -177,12 +180,10 @@ def warm(seconds: float = 10.0) -> None:
     fc.law.step = timed_law
     try:
         for _ in range(round(seconds / fc.dt)):
-            t0 = clock()
-            state = plant.state()
             t1 = clock()
             force = plant.specific_force()
             t2 = clock()
-            frame = wire.encode_hil_state(plant_mav, ltp, state, force)
+            frame = encoder.encode(plant_mav, plant.t, plant.state_array, force)
             t3 = clock()
             ((_, values, _),) = decoder.feed(frame)
             t4 = clock()
@@ -202,7 +203,6 @@ def warm(seconds: float = 10.0) -> None:
             plant.step(omega)
             t10 = clock()
             for label, ns in (
-                ("plant: the state", t1 - t0),
                 ("plant: specific force", t2 - t1),
                 ("plant: encode HIL_STATE", t3 - t2),
                 ("controller: MAVLink parse", t4 - t3),
@@ -223,7 +223,7 @@ def warm(seconds: float = 10.0) -> None:
     )
     floor = median["plant: model step (floor)"] + median["controller: the law's step (floor)"]
     rest = sum(us for label, us in median.items() if "(floor)" not in label)
-    print(f"warm, one process, {len(times['plant: the state'])} steps: median µs a call")
+    print(f"warm, one process, {len(times['plant: specific force'])} steps: median µs a call")
     for label, us in sorted(median.items()):
         print(f"   {label:<56} {us:7.2f}")
     print(f"   the floor's two computations {floor:.1f} µs; the rest of the work {rest:.1f} µs")

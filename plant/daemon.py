@@ -52,6 +52,7 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link
+from bridge.wire_kernels import StateEncoder
 from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import Quadrotor
 from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
@@ -157,11 +158,7 @@ class SimulatedVehicle:
         system = settings.system + index
         self.mav = wire.new_mavlink(system, COMPONENT)
         self.decoder = wire.Decoder(wire.new_mavlink(system, COMPONENT), link.datagram)
-        self._encode = (
-            wire.encode_hil_state_quaternion
-            if settings.state_message == "quaternion"
-            else wire.encode_hil_state
-        )
+        self.encoder = StateEncoder(self.ltp, settings.state_message == "quaternion")
         self.omega_max = vehicle.motors.omega_max
         self.commands = 0
         self.unmatched = 0  # lockstep: commands that answer no state being waited on
@@ -281,10 +278,9 @@ class SimulatedVehicle:
 
     def send_state(self) -> None:
         plant = self.plant
-        state = plant.state()
         force = plant.specific_force() if self.cfg.accelerometer else ZERO3
-        self._frame = self._encode(self.mav, self.ltp, state, force)
-        self._awaited = wire.sim_time_usec(state.t)
+        self._frame = self.encoder.encode(self.mav, plant.t, plant.state_array, force)
+        self._awaited = wire.sim_time_usec(plant.t)
         self.answered = False
         self._was_resent = False
         self.sent_at = time.perf_counter()
@@ -292,7 +288,7 @@ class SimulatedVehicle:
         self.resend_at = self.sent_at + self._resend_wait
         self.link.send(self._frame)
         if self.truth is not None:  # while the controller computes
-            self.truth.append(state)
+            self.truth.append(plant.state())
 
     def resend(self, now: float) -> None:
         """Lockstep: the state again (its command is overdue); the next wait doubles."""
@@ -345,6 +341,7 @@ class SimulatedVehicle:
             "resent": self.resent,
             "resend_ms": f"{self._resend_after * 1e3:.2f}",
             "timesyncs": self.timesyncs,
+            "encoded_in_python": self.encoder.fallbacks,  # states the kernel did not take
             **self.decoder.counters(),
             "ignored": self.ignored,
         }

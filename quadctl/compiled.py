@@ -20,6 +20,7 @@ KERNEL_MODULES = (
     "quadctl.control.pid",
     "quadctl.control.se3",
     "quadctl.offline.simulate",
+    "bridge.wire_kernels",
 )
 NOTICE_AFTER_S = 3.0  # far longer than loading from the cache takes: it is compiling
 COMPILE_S = 60  # about what a first compilation takes on a 2-core machine

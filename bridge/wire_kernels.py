@@ -1,0 +1,292 @@
+"""The plant's state frames compiled (SPEC §4): HIL_STATE (#90) and HIL_STATE_QUATERNION
+(#115) written whole by numba kernels (nopython, cached) into a preallocated buffer,
+byte-identical to `bridge.mavlink`'s encoders, which stay the reference and the fallback.
+
+Every conversion is `bridge.frames`' own function, compiled: the frame changes of the
+attitude, the local tangent plane's polynomial and the integer fields (rounded half away
+from zero, saturated to the field's range). The plain functions they call are made
+callable from nopython code first (`register_jitable`). The frame is MAVLink 2 as
+pymavlink packs it: the payload in wire order, its trailing zero bytes cut (one kept), the
+X.25 (MCRF4XX) CRC over header and payload and the message's CRC extra.
+
+A kernel takes a state only whole: the position inside the plane's radius and every float
+field finite in float32. For any other it returns 0 and the caller encodes in Python
+(`StateEncoder` does both):
+
+    write_hil_state(frame, x, time_usec, fx, fy, fz, seq, system, component, L) -> n
+    write_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, seq, system, component, L) -> n
+        frame: uint8[FRAME_BYTES], written; x: X = [φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz]
+        (ENU/FLU, SI, float64[12]); (fx, fy, fz): the specific force, body FLU, m/s²;
+        L: `LocalTangentPlane.packed`; n: the frame's length in bytes, 0 if not taken
+    ltp_to_geodetic(L, e, n, u) -> (inside, lat_deg, lon_deg, alt_m)
+    ltp_to_enu(L, lat_deg, lon_deg, alt_m) -> (inside, e, n, u)
+        `LocalTangentPlane.to_geodetic` / `to_enu`; outside the radius `inside` is False
+
+numba's cache does not see edits in other modules: after changing bridge.frames or
+quadctl.state, touch this file (the byte-identity tests catch a stale cache).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import boolean, float64, int64, njit, types, uint8
+from numba.extending import register_jitable
+
+import quadctl.state_kernels  # noqa: F401 — gives nopython code math.fmod, for wrap_pi
+from bridge import frames
+from bridge import mavlink as wire
+from bridge.frames import LTP_GEO_SPAN, LTP_HOME, LTP_RADIUS, LTP_TO_ENU, LTP_TO_GEO
+from quadctl import state
+from quadctl.state import VehicleState
+
+for _plain in (frames._round_half_away, frames.quaternion_multiply, state.wrap_pi):
+    register_jitable(_plain)
+
+quadratic = njit(cache=True)(frames.quadratic)
+deg_to_degE7 = njit(cache=True)(frames.deg_to_degE7)
+m_to_mm = njit(cache=True)(frames.m_to_mm)
+mps_to_cmps = njit(cache=True)(frames.mps_to_cmps)
+speed_to_cmps = njit(cache=True)(frames.speed_to_cmps)
+accel_to_mG = njit(cache=True)(frames.accel_to_mG)
+euler_enu_to_ned = njit(cache=True)(frames.euler_enu_to_ned)
+euler_to_quaternion = njit(cache=True)(frames.euler_to_quaternion)
+quaternion_enu_to_ned = njit(cache=True)(frames.quaternion_enu_to_ned)
+
+FRAME_BYTES = 280  # the longest MAVLink 2 frame, signature aside
+_MAGIC = wire.mavlink2.PROTOCOL_MARKER_V2
+_PAYLOAD = 10  # the header's length: where the payload starts
+_STATE = (wire.HIL_STATE.id, wire.HIL_STATE.cls.crc_extra, wire.HIL_STATE.size)
+_QUATERNION = (
+    wire.HIL_STATE_QUATERNION.id,
+    wire.HIL_STATE_QUATERNION.cls.crc_extra,
+    wire.HIL_STATE_QUATERNION.size,
+)
+_VEC = float64[::1]
+_LTP_RESULT = types.Tuple((boolean, float64, float64, float64))
+
+
+# --- the local tangent plane --------------------------------------------------------------
+
+
+@njit(_LTP_RESULT(_VEC, float64, float64, float64), cache=True)
+def ltp_to_geodetic(L, e, n, u):
+    """Local ENU (m) -> (inside, lat_deg, lon_deg, alt_m) by the plane packed in L, as
+    `LocalTangentPlane.to_geodetic`; outside its radius (False, 0, 0, 0)."""
+    r = L[LTP_RADIUS]
+    if abs(e) > r or abs(n) > r or abs(u) > r:
+        return False, 0.0, 0.0, 0.0
+    x, y, z = e / r, n / r, u / r
+    c = LTP_TO_GEO
+    return (
+        True,
+        L[LTP_HOME] + quadratic(L[c : c + 10], x, y, z),
+        L[LTP_HOME + 1] + quadratic(L[c + 10 : c + 20], x, y, z),
+        L[LTP_HOME + 2] + quadratic(L[c + 20 : c + 30], x, y, z),
+    )
+
+
+@njit(_LTP_RESULT(_VEC, float64, float64, float64), cache=True)
+def ltp_to_enu(L, lat_deg, lon_deg, alt_m):
+    """(lat_deg, lon_deg, alt_m) -> (inside, e, n, u) by the plane packed in L, as
+    `LocalTangentPlane.to_enu`; outside its radius (False, 0, 0, 0)."""
+    x = (lat_deg - L[LTP_HOME]) / L[LTP_GEO_SPAN]
+    y = (lon_deg - L[LTP_HOME + 1]) / L[LTP_GEO_SPAN + 1]
+    z = (alt_m - L[LTP_HOME + 2]) / L[LTP_GEO_SPAN + 2]
+    if abs(x) > 1.0 or abs(y) > 1.0 or abs(z) > 1.0:
+        return False, 0.0, 0.0, 0.0
+    c = LTP_TO_ENU
+    return (
+        True,
+        quadratic(L[c : c + 10], x, y, z),
+        quadratic(L[c + 10 : c + 20], x, y, z),
+        quadratic(L[c + 20 : c + 30], x, y, z),
+    )
+
+
+# --- bytes ------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def put_int(buf, at, value, size):
+    """`value` as `size` little-endian bytes at buf[at:] (two's complement if negative)."""
+    for i in range(size):
+        buf[at + i] = (value >> (8 * i)) & 0xFF
+
+
+@njit(cache=True)
+def put_float32(buf, at, value):
+    """`value` rounded to float32 at buf[at:], as struct's "<f"; False if that is not finite."""
+    f = np.float32(value)
+    put_int(buf, at, f.view(np.uint32), 4)
+    return math.isfinite(f)
+
+
+@njit(cache=True)
+def crc_x25(buf, stop, crc_extra):
+    """MAVLink's X.25 (MCRF4XX) checksum of buf[1:stop] followed by the CRC extra."""
+    crc = 0xFFFF
+    for i in range(1, stop + 1):
+        byte = buf[i] if i < stop else crc_extra
+        tmp = (byte ^ crc) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@njit(cache=True)
+def finish_frame(buf, message, seq, system, component):
+    """Header and CRC around the payload at buf[10:] of `message` (id, CRC extra, payload
+    size), its trailing zero bytes cut as pymavlink does (one kept): the frame's length."""
+    msg_id, crc_extra, size = message
+    n = size
+    while n > 1 and buf[_PAYLOAD + n - 1] == 0:
+        n -= 1
+    buf[0] = _MAGIC
+    buf[1] = n
+    buf[2] = 0  # incompat_flags: unsigned (a link's signer signs it)
+    buf[3] = 0  # compat_flags
+    buf[4] = seq
+    buf[5] = system
+    buf[6] = component
+    put_int(buf, 7, msg_id, 3)
+    end = _PAYLOAD + n
+    put_int(buf, end, crc_x25(buf, end, crc_extra), 2)
+    return end + 2
+
+
+# --- the fields the state messages share ------------------------------------------------------
+
+
+@njit(cache=True)
+def put_rates(buf, at, x):
+    """rollspeed, pitchspeed, yawspeed (float, FRD) of the body rates x[3:6] (FLU)."""
+    ok = put_float32(buf, at, x[3])
+    ok &= put_float32(buf, at + 4, -x[4])
+    return ok & put_float32(buf, at + 8, -x[5])
+
+
+@njit(cache=True)
+def put_position(buf, at, x, L):
+    """lat, lon (degE7) and alt (mm), int32, of the ENU position x[6:9]; False outside the
+    plane's radius."""
+    inside, lat, lon, alt = ltp_to_geodetic(L, x[6], x[7], x[8])
+    put_int(buf, at, deg_to_degE7(lat), 4)
+    put_int(buf, at + 4, deg_to_degE7(lon), 4)
+    put_int(buf, at + 8, m_to_mm(alt), 4)
+    return inside
+
+
+@njit(cache=True)
+def put_velocity(buf, at, x):
+    """vx, vy, vz (cm/s, int16, NED) of the ENU velocity x[9:12]."""
+    put_int(buf, at, mps_to_cmps(x[10]), 2)
+    put_int(buf, at + 2, mps_to_cmps(x[9]), 2)
+    put_int(buf, at + 4, mps_to_cmps(-x[11]), 2)
+
+
+@njit(cache=True)
+def put_specific_force(buf, at, fx, fy, fz):
+    """xacc, yacc, zacc (mG, int16, FRD) of the specific force (m/s², FLU)."""
+    put_int(buf, at, accel_to_mG(fx), 2)
+    put_int(buf, at + 2, accel_to_mG(-fy), 2)
+    put_int(buf, at + 4, accel_to_mG(-fz), 2)
+
+
+# --- the messages ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def put_hil_state(buf, x, time_usec, fx, fy, fz, L):
+    """HIL_STATE's payload at buf[10:66], wire order: time_usec u64; roll, pitch, yaw,
+    rollspeed, pitchspeed, yawspeed f32; lat, lon, alt i32; vx, vy, vz, xacc, yacc, zacc
+    i16. False if the state is not taken whole."""
+    p = _PAYLOAD
+    put_int(buf, p, time_usec, 8)
+    roll, pitch, yaw = euler_enu_to_ned((x[0], x[1], x[2]))
+    ok = put_float32(buf, p + 8, roll)
+    ok &= put_float32(buf, p + 12, pitch)
+    ok &= put_float32(buf, p + 16, yaw)
+    ok &= put_rates(buf, p + 20, x)
+    ok &= put_position(buf, p + 32, x, L)
+    put_velocity(buf, p + 44, x)
+    put_specific_force(buf, p + 50, fx, fy, fz)
+    return ok
+
+
+@njit(cache=True)
+def put_hil_state_quaternion(buf, x, time_usec, fx, fy, fz, L):
+    """HIL_STATE_QUATERNION's payload at buf[10:74], wire order: time_usec u64;
+    attitude_quaternion[4] (w >= 0, as PX4 sends it), rollspeed, pitchspeed, yawspeed f32;
+    lat, lon, alt i32; vx, vy, vz i16; ind_airspeed, true_airspeed u16 (|v|: no wind);
+    xacc, yacc, zacc i16. False if the state is not taken whole."""
+    p = _PAYLOAD
+    put_int(buf, p, time_usec, 8)
+    q = quaternion_enu_to_ned(euler_to_quaternion((x[0], x[1], x[2])))
+    if q[0] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    ok = put_float32(buf, p + 8, q[0])
+    ok &= put_float32(buf, p + 12, q[1])
+    ok &= put_float32(buf, p + 16, q[2])
+    ok &= put_float32(buf, p + 20, q[3])
+    ok &= put_rates(buf, p + 24, x)
+    ok &= put_position(buf, p + 36, x, L)
+    put_velocity(buf, p + 48, x)
+    speed = speed_to_cmps(math.sqrt(x[9] * x[9] + x[10] * x[10] + x[11] * x[11]))
+    put_int(buf, p + 54, speed, 2)
+    put_int(buf, p + 56, speed, 2)
+    put_specific_force(buf, p + 58, fx, fy, fz)
+    return ok
+
+
+_WRITE = int64(uint8[::1], _VEC, int64, float64, float64, float64, int64, int64, int64, _VEC)
+
+
+@njit(_WRITE, cache=True)
+def write_hil_state(frame, x, time_usec, fx, fy, fz, seq, system, component, L):
+    """The HIL_STATE (#90) frame of state x into `frame`: its length, 0 if not taken."""
+    if not put_hil_state(frame, x, time_usec, fx, fy, fz, L):
+        return 0
+    return finish_frame(frame, _STATE, seq, system, component)
+
+
+@njit(_WRITE, cache=True)
+def write_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, seq, system, component, L):
+    """The HIL_STATE_QUATERNION (#115) frame of state x into `frame`: its length, 0 if
+    not taken."""
+    if not put_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, L):
+        return 0
+    return finish_frame(frame, _QUATERNION, seq, system, component)
+
+
+# --- the Python side ----------------------------------------------------------------------------
+
+
+class StateEncoder:
+    """A plant's state frames, HIL_STATE (or HIL_STATE_QUATERNION with `quaternion`), from
+    its state array: by the kernel into one buffer, or, for a state the kernel does not
+    take, by `bridge.mavlink`'s encoder; the same bytes either way, and `mav`'s sequence
+    number advanced as pymavlink's own packing does."""
+
+    def __init__(self, ltp: frames.LocalTangentPlane, quaternion: bool = False):
+        self.ltp = ltp
+        self.fallbacks = 0  # states encoded in Python
+        self._frame = np.zeros(FRAME_BYTES, np.uint8)
+        self._write = write_hil_state_quaternion if quaternion else write_hil_state
+        self._python = wire.encode_hil_state_quaternion if quaternion else wire.encode_hil_state
+
+    def encode(self, mav, t: float, x: np.ndarray, force: state.Vec3) -> bytes:
+        """The frame of state X = `x` (float64[12]) at simulation time `t` (s) with body
+        specific force `force` (m/s², FLU)."""
+        fx, fy, fz = force
+        n = self._write(self._frame, x, wire.sim_time_usec(t), fx, fy, fz, mav.seq,
+                        mav.srcSystem, mav.srcComponent, self.ltp.packed)  # fmt: skip
+        if n:
+            mav.seq = (mav.seq + 1) & 0xFF
+            return self._frame[:n].tobytes()
+        self.fallbacks += 1
+        v = x.tolist()
+        s = VehicleState(t, (v[6], v[7], v[8]), (v[9], v[10], v[11]), (v[0], v[1], v[2]),
+                         (v[3], v[4], v[5]))  # fmt: skip
+        return self._python(mav, self.ltp, s, force)
