@@ -27,7 +27,6 @@ def measured_flight():
     """(measured state, world acceleration from its accelerometer) along a helix flight."""
     from bridge import mavlink as wire
     from bridge.frames import LocalTangentPlane
-    from plant.daemon import specific_force
     from quadctl.control import CascadedController
     from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
@@ -44,7 +43,8 @@ def measured_flight():
     ctrl.reset(plant.state(), path.sample(0.0))
     for k in range(3000):
         true = plant.state()
-        values = wire.HIL_STATE.unpack(wire.encode_hil_state(mav, ltp, true, specific_force(plant)))
+        frame = wire.encode_hil_state(mav, ltp, true, plant.specific_force())
+        values = wire.HIL_STATE.unpack(frame)
         measured = wire.state_from_hil_state(values, ltp)
         if k % 97 == 5:
             measured = measured._replace(t=measured.t + 2 * DT)
