@@ -18,13 +18,14 @@ METRIC_KEYS = (
     "peak_error_m",
     "peak_motor_speed",
     "motor_saturation_s",
+    "torque_effort_Nms",
 )
 
 # The accumulator of the metrics, float64[M_SIZE]: rows seen; the settle threshold (10 % of
 # the first error norm) and the first z error; the settle time so far and whether the last
 # row was outside the threshold (its time then unknown); whether z has reached z^d, the
 # overshoot; Σ e² and max |e| per axis over t ≥ 10 s and the count of those rows; the
-# fastest motor command and the rows with a motor at a limit.
+# fastest motor command and the rows with a motor at a limit; Σ ‖τ‖ over the rows.
 M_ROWS = 0
 M_THRESHOLD = 1
 M_EZ0 = 2
@@ -37,7 +38,8 @@ M_PEAK = 10
 M_STEADY = 13
 M_OMEGA_MAX = 14
 M_SATURATED = 15
-M_SIZE = 16
+M_TORQUE = 16
+M_SIZE = 17
 
 
 @njit(cache=True)
@@ -56,13 +58,13 @@ def metrics_start(M):
 
 
 @njit(cache=True)
-def metrics_row(M, t, p, p_d, omega, saturated):
+def metrics_row(M, t, p, p_d, omega, saturated, torque):
     """One row of the flight into the accumulator M (in place): time t, position p, its
-    reference p^d (3 floats each), the motor command ω (4) and whether a motor was at a
-    limit. The error e = p^d − p; its norm against the settle threshold (the settle time:
-    the time of the row after the last one outside); e_z / e_z(0) ≤ 0 once z has passed
-    z^d (the overshoot: its largest excursion from that row until t = 10 s); e² and |e|
-    per axis from t = 10 s on."""
+    reference p^d (3 floats each), the motor command ω (4), whether a motor was at a
+    limit and the torque τ (3). The error e = p^d − p; its norm against the settle
+    threshold (the settle time: the time of the row after the last one outside);
+    e_z / e_z(0) ≤ 0 once z has passed z^d (the overshoot: its largest excursion from that
+    row until t = 10 s); e² and |e| per axis from t = 10 s on; ‖τ‖."""
     ex, ey, ez = p_d[0] - p[0], p_d[1] - p[1], p_d[2] - p[2]
     norm = math.sqrt(ex * ex + ey * ey + ez * ez)
     if M[M_ROWS] == 0.0:
@@ -89,13 +91,14 @@ def metrics_row(M, t, p, p_d, omega, saturated):
         M[M_OMEGA_MAX] = _max(M[M_OMEGA_MAX], omega[i])
     if saturated:
         M[M_SATURATED] += 1.0
+    M[M_TORQUE] += math.sqrt(torque[0] * torque[0] + torque[1] * torque[1] + torque[2] * torque[2])
     M[M_ROWS] += 1.0
 
 
 @njit(cache=True)
-def _metrics_rows(M, t, position, position_d, omega, saturated):
+def _metrics_rows(M, t, position, position_d, omega, saturated, torque):
     for k in range(t.shape[0]):
-        metrics_row(M, t[k], position[k], position_d[k], omega[k], saturated[k])
+        metrics_row(M, t[k], position[k], position_d[k], omega[k], saturated[k], torque[k])
 
 
 def metrics_of(M: np.ndarray, dt: float) -> dict:
@@ -113,6 +116,7 @@ def metrics_of(M: np.ndarray, dt: float) -> dict:
         "peak_error_m": peak,
         "peak_motor_speed": float(M[M_OMEGA_MAX]) if rows else None,
         "motor_saturation_s": float(int(M[M_SATURATED]) * dt),
+        "torque_effort_Nms": float(M[M_TORQUE] * dt),
     }
 
 
@@ -125,6 +129,7 @@ def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
       before t = 10 s, as a fraction of the initial z error (0.05 = 5 %); 0 if it never crosses.
     - rms_error_m, peak_error_m: per axis [x, y, z] over t ≥ 10 s (None if shorter).
     - peak_motor_speed: rad/s; motor_saturation_s: time with any motor at a limit.
+    - torque_effort_Nms: ∫‖τ‖ dt over the flight, N m s (what the control costs).
 
     Row by row (`metrics_row`): the record may come in blocks (`MetricsStream`) or not at
     all (a compiled loop accumulates as it flies); the result is the same. A non-finite
@@ -152,7 +157,7 @@ class MetricsStream:
     def add(self, rec: dict[str, np.ndarray]) -> None:
         if len(rec["t"]):
             _metrics_rows(self._M, rec["t"], rec["position"], rec["position_d"], rec["omega"],
-                          rec["saturated"])  # fmt: skip
+                          rec["saturated"], rec["torque"])  # fmt: skip
 
     def result(self) -> dict:
         return metrics_of(self._M, self.dt)
@@ -179,6 +184,7 @@ def format_metrics(m: dict, header: str) -> str:
         ("peak error after 10 s [x, y, z]", _fmt(m.get("peak_error_m"), " m", 4)),
         ("peak motor speed", _fmt(m["peak_motor_speed"], " rad/s", 0)),
         ("time at a motor limit", _fmt(m["motor_saturation_s"], " s")),
+        ("torque effort ∫‖τ‖ dt", _fmt(m.get("torque_effort_Nms"), " N m s")),
     ]
     if m.get("wall_time_s") is not None:
         rows.append(("wall time", _fmt(m["wall_time_s"], " s", 2)))
@@ -221,10 +227,10 @@ CHATTER_CUTOFF_HZ = 5.0  # the torque above this is chattering
 
 
 def effort_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
-    """What the control costs, for comparing laws (not part of SPEC §3's set):
-    ∫‖τ‖ dt (N m s), ∫u_th dt (N s), and the chattering — the RMS over t ≥ 10 s (the
-    take-off left out) of the torque's part above `CHATTER_CUTOFF_HZ` (N m, the torque
-    minus its first-order low-pass)."""
+    """What the control costs, for comparing laws (not part of SPEC §3's set but the
+    first): ∫‖τ‖ dt (N m s, `flight_metrics`' own), ∫u_th dt (N s), and the chattering —
+    the RMS over t ≥ 10 s (the take-off left out) of the torque's part above
+    `CHATTER_CUTOFF_HZ` (N m, the torque minus its first-order low-pass)."""
     torque, thrust = rec["torque"], rec["thrust"]
     k = min(1.0, 2.0 * np.pi * CHATTER_CUTOFF_HZ * dt)
     low = np.empty_like(torque)
@@ -234,7 +240,7 @@ def effort_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
         low[i] = acc
     high = (torque - low)[rec["t"] >= STEADY_STATE_FROM_S - 1e-9]
     return {
-        "torque_effort_Nms": float(np.sum(np.linalg.norm(torque, axis=1)) * dt),
+        "torque_effort_Nms": flight_metrics(rec, dt)["torque_effort_Nms"],
         "thrust_effort_Ns": float(np.sum(thrust) * dt),
         "chattering_Nm": float(np.sqrt(np.mean(np.sum(high * high, axis=1))))
         if len(high)

@@ -60,6 +60,11 @@ PLANT_LINK = {
     "resent": _always(int, "lockstep: states sent again, their command overdue"),
     "resend_ms": _always(float, "lockstep: the resend timeout at the end, ms"),
     "timesyncs": _always(int, "TIMESYNC requests answered"),
+    "encoded_in_python": Key(
+        int,
+        "states the compiled encoder did not take whole (outside the tangent plane, "
+        "not finite in float32), encoded by bridge/mavlink.py",
+    ),
     **DECODER,
     "ignored": _always(int, "messages neither a command nor a request the plant answers"),
     **SIGNING,
@@ -135,6 +140,7 @@ METRICS = {
     "peak_error_m": _always(Vec3 | None, "peak error after 10 s [x, y, z], m; null: shorter"),
     "peak_motor_speed": _always(float | None, "fastest motor command, rad/s"),
     "motor_saturation_s": _always(float, "time with a motor at a limit, s"),
+    "torque_effort_Nms": _always(float, "∫‖τ‖ dt over the flight, N m s"),
     "wall_time_s": _always(float | None, "wall-clock time of the flight, s"),
     "realtime_factor": _always(float | None, "simulated seconds per wall-clock second"),
 }

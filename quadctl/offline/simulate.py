@@ -401,7 +401,8 @@ def fly_chunk(kind, frame, x, omega, support, work, P, G, dt, substeps, origin, 
         else:
             se3_frame(frame)
         saturated = out[O_SATURATED] != 0.0
-        metrics_row(M, t, x[X_POS : X_POS + 3], pd, out[O_OMEGA : O_OMEGA + 4], saturated)
+        metrics_row(M, t, x[X_POS : X_POS + 3], pd, out[O_OMEGA : O_OMEGA + 4], saturated,
+                    out[O_TORQUE : O_TORQUE + 3])  # fmt: skip
         if record:
             _record_row(rows[k], now, pd, vd, out, saturated)
         e0 = pd[0] - x[X_POS]

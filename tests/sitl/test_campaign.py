@@ -347,7 +347,7 @@ def test_every_shipped_campaign_file_loads(path):
         load_law_gains_of(law, str(path), 3)
         return
     spec = load_spec(str(path))
-    assert spec.runs == (10_000 if path.name == "compare.toml" else 1000)
+    assert spec.runs == {"compare.toml": 10_000, "light_tail.toml": 400}.get(path.name, 1000)
     assert spec.scenario == 3
     if spec.tune:  # every law tuned by the same budget
         assert tune_spec(spec).trials == 64 and tune_spec(spec).runs == 500

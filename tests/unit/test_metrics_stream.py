@@ -58,7 +58,8 @@ def test_the_cuts_that_matter(flown):
 def test_a_flight_that_never_settles():
     t = np.arange(100) * DT
     rec = {"t": t, "position": np.zeros((100, 3)), "position_d": np.ones((100, 3)),
-           "omega": np.full((100, 4), 500.0), "saturated": np.zeros(100, bool)}  # fmt: skip
+           "omega": np.full((100, 4), 500.0), "saturated": np.zeros(100, bool),
+           "torque": np.zeros((100, 3))}  # fmt: skip
     assert flight_metrics(rec, DT)["settle_time_s"] is None
     assert in_blocks(rec, [50, 99])["settle_time_s"] is None
 

@@ -20,8 +20,8 @@ CONTROLLER_LINE = (
 )
 METRICS = {
     "settle_time_s": 0.834, "overshoot_z": 0.005, "rms_error_m": None, "peak_error_m": None,
-    "peak_motor_speed": 1100.0, "motor_saturation_s": 0.938, "wall_time_s": 4.9,
-    "realtime_factor": 0.41,
+    "peak_motor_speed": 1100.0, "motor_saturation_s": 0.938, "torque_effort_Nms": 0.98,
+    "wall_time_s": 4.9, "realtime_factor": 0.41,
 }  # fmt: skip
 VALIDATORS = {name: Draft202012Validator(s) for name, s in reports.json_schemas().items()}
 
