@@ -28,7 +28,7 @@ LAWS = (
     ("bsmc", "paper", "bsmc (paper)"),
     ("pid", None, "pid"),
     ("se3", None, "se3"),
-    ("bsmc", str(CAMPAIGNS / "gains_robust.toml"), "bsmc, tune's result"),
+    ("bsmc", str(CAMPAIGNS / "gains_robust.toml"), "bsmc, robust (feedforward)"),
     ("pid", str(CAMPAIGNS / "gains_pid_tuned.toml"), "pid, tune's result"),
     ("se3", str(CAMPAIGNS / "gains_se3_tuned.toml"), "se3, tune's result"),
 )
