@@ -44,7 +44,7 @@ SPEED_RAMP_S = 0.25
 DEFAULT_ACCEPTANCE_RADIUS = LimitParams().acceptance_radius
 #: The reference passes a waypoint within this share of its acceptance radius (the rest
 #: is the tracking error's).
-PASS_SHARE = 0.9
+PASS_SHARE = 0.6
 #: A corner of half-length L flown at speed v through a turn θ (`_corner_coeffs`: from L
 #: before the vertex to L after it in 2L/v, the velocity turning along the smoothstep)
 #: passes the vertex at 3/8·sin(θ/2)·L and peaks at 3/2·sin(θ/2)·v²/L in acceleration.

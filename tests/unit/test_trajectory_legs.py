@@ -232,7 +232,8 @@ def test_a_missions_waypoints_are_passed_within_their_own_radius_or_the_vehicles
     mission = mission_trajectory(items, 0, start, 0.0, 3.0, 4.0, 1.0, 0.0, False, 2.5, 0.2)
     passed = [np.subtract(mission.sample(mission.item_times[i]).position, items[i].position)
               for i in range(4)]  # fmt: skip
-    assert np.linalg.norm(passed, axis=1) == pytest.approx([0.0, 0.5 * PASS_SHARE, 0.18, 0.0])
+    want = [0.0, 0.5 * PASS_SHARE, 0.2 * PASS_SHARE, 0.0]
+    assert np.linalg.norm(passed, axis=1) == pytest.approx(want)
 
 
 def test_the_fleets_separation_plan_follows_the_legs():
@@ -240,7 +241,8 @@ def test_the_fleets_separation_plan_follows_the_legs():
     points = [(6.0, 0.0, 2.0), (6.0, 6.0, 4.0), (0.0, 6.0, 2.0)]
     samples = sample_plan(fly(points, 4.0, 4.0, 0.2), 0.0, step=0.01)
     p = np.array([s[1:] for s in samples])
-    assert polyline_distance(p, np.array([(0.0, 0.0, 2.0), *points])).max() <= 0.18 + SLACK
+    legs = np.array([(0.0, 0.0, 2.0), *points])
+    assert polyline_distance(p, legs).max() <= 0.2 * PASS_SHARE + SLACK
     assert p[:, 0].max() <= 6.0 + SLACK and p[:, 1].min() >= -SLACK  # inside every corner
 
 
