@@ -22,6 +22,7 @@ KERNEL_MODULES = (
     "quadctl.offline.simulate",
     "quadctl.flight.estimator",
     "bridge.wire_kernels",
+    "quadctl.metrics",
 )
 NOTICE_AFTER_S = 3.0  # far longer than loading from the cache takes: it is compiling
 COMPILE_S = 60  # about what a first compilation takes on a 2-core machine

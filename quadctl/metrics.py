@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import float64, njit, void
 
 STEADY_STATE_FROM_S = 10.0
 SETTLE_FRACTION = 0.1
@@ -50,7 +50,7 @@ def _max(a, b):
     return a if b == b else b
 
 
-@njit(cache=True)
+@njit(void(float64[::1]), cache=True)
 def metrics_start(M):
     """An empty accumulator, in place."""
     M[:] = 0.0
@@ -95,7 +95,11 @@ def metrics_row(M, t, p, p_d, omega, saturated, torque):
     M[M_ROWS] += 1.0
 
 
-@njit(cache=True)
+_COLUMN = float64[::1]
+_COLUMNS = float64[:, ::1]
+
+
+@njit(void(_COLUMN, _COLUMN, _COLUMNS, _COLUMNS, _COLUMNS, _COLUMN, _COLUMNS), cache=True)
 def _metrics_rows(M, t, position, position_d, omega, saturated, torque):
     for k in range(t.shape[0]):
         metrics_row(M, t[k], position[k], position_d[k], omega[k], saturated[k], torque[k])
@@ -140,6 +144,12 @@ def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     return stream.result()
 
 
+def _column(values) -> np.ndarray:
+    """A record column as the typed kernel takes it: float64, C-contiguous, writable (a copy
+    only where it is not)."""
+    return np.require(values, np.float64, ("C", "W"))
+
+
 class MetricsStream:
     """`flight_metrics` of a record that arrives block by block (a daemon's, as it flies):
     `add(block)` per block of rows in time order, `result()` at any moment — the metrics of
@@ -156,8 +166,9 @@ class MetricsStream:
 
     def add(self, rec: dict[str, np.ndarray]) -> None:
         if len(rec["t"]):
-            _metrics_rows(self._M, rec["t"], rec["position"], rec["position_d"], rec["omega"],
-                          rec["saturated"], rec["torque"])  # fmt: skip
+            cols = [_column(rec[k]) for k in ("t", "position", "position_d", "omega",
+                                              "saturated", "torque")]  # fmt: skip
+            _metrics_rows(self._M, *cols)
 
     def result(self) -> dict:
         return metrics_of(self._M, self.dt)

@@ -57,7 +57,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import float64, njit, void
 
 from quadctl.control.numeric import clamp, hypot, py_max, py_min
 from quadctl.control.switching import sgn
@@ -153,7 +153,7 @@ def ismc_reset(state_vec, ref_vec, S, P):
         S[IS_INTEGRAL + i] = clamp(-(a2 * pe + ve) / a1, -lim, lim)
 
 
-@njit(cache=True)
+@njit(void(*(float64[::1],) * 5), cache=True)  # typed: compiled with the core, not in flight
 def ismc_retune(state_vec, ref_vec, S, P_old, P_new):
     """New gains P_new from the next step on, bumplessly: ∫p^e is moved so that s_o (29)
     keeps its value at the state and reference under the new α₁, α₂."""
