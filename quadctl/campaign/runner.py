@@ -318,14 +318,18 @@ def _on_ray(executor: Executor, spec_path: str, chunks) -> Iterator[list[dict[st
 # --- a campaign ----------------------------------------------------------------------------
 
 
-def progress_line(done: int, total: int, skipped: int, started: float) -> str:
-    """runs done/total, the rate of this session and the time left at it."""
+def progress_line(done: int, total: int, skipped: int, started: float, steps: int = 0) -> str:
+    """runs done/total, the rate of this session (runs/s and, given the `steps` of a run,
+    vehicle-steps/s) and the time left at it."""
     elapsed = time.perf_counter() - started
     fresh = done - skipped
     rate = fresh / elapsed if elapsed > 0 else 0.0
     left = (total - done) / rate if rate > 0 else math.inf
     eta = "?" if math.isinf(left) else f"{left:.0f} s"
-    return f"campaign: {done}/{total} runs ({rate:.1f} runs/s, ETA {eta})"
+    speed = f"{rate:.1f} runs/s"
+    if steps:
+        speed += f", {rate * steps / 1e6:.2f} M vehicle-steps/s"
+    return f"campaign: {done}/{total} runs ({speed}, ETA {eta})"
 
 
 def run_campaign(
@@ -356,6 +360,7 @@ def run_campaign(
                 f"flown in blocks of up to {BLOCK} runs a compiled call, on {executor.cpus} "
                 f"{'Ray CPUs' if executor.ray else 'local workers'}")  # fmt: skip
         started = time.perf_counter()
+        steps = round(spec.duration / spec.law_of(order[0], _nominal(None)).dt) if order else 0
         last = 0.0
         done = skipped
         for rows in executor.run(spec.path, work):
@@ -367,7 +372,7 @@ def run_campaign(
                 progress(done, total)
             elif say is not None and (now - last > 1.0 or done == total):
                 last = now
-                say(progress_line(done, total, skipped, started))
+                say(progress_line(done, total, skipped, started, steps))
     finally:
         table.close()
     keep = {(g, i) for g in order for i in range(count)}

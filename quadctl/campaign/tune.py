@@ -162,6 +162,18 @@ def objective_value(summary: dict, gains_name: str, t: TuneSpec) -> tuple[float,
     return objective, value, rate
 
 
+def fly_again(study) -> int:
+    """Trials a dead process left RUNNING (one tune process flies a DIR at a time): each
+    marked failed, never a result, and its parameters queued to fly first. How many."""
+    from optuna.trial import TrialState
+
+    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    for trial in stale:
+        study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+        study.enqueue_trial(trial.params, skip_if_exists=False)
+    return len(stale)
+
+
 def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None = None) -> dict:
     import optuna
 
@@ -179,6 +191,10 @@ def tune(spec: CampaignSpec, out: Path, executor: Executor, trials: int | None =
     storage = f"sqlite:///{(out / 'study.sqlite3').resolve()}"
     study = optuna.create_study(study_name=STUDY, storage=storage, sampler=sampler,
                                 direction="minimize", load_if_exists=True)  # fmt: skip
+    stale = fly_again(study)
+    if stale:
+        print(f"tune: {stale} trial(s) left running by a process that died: marked failed, "
+              "flown again first", file=sys.stderr, flush=True)  # fmt: skip
     count = t.trials if trials is None else trials
 
     def evaluate(trial: optuna.Trial) -> float:

@@ -236,6 +236,45 @@ def test_a_campaign_dir_holds_one_campaign(tmp_path):
     assert again.returncode == 2 and "another campaign" in again.stderr, again.stderr
 
 
+def test_a_tune_study_killed_mid_trial_flies_that_trial_again(tmp_path):
+    """SIGKILL while a trial flies: the study keeps it RUNNING; the next session marks it
+    failed (never a result) and flies its parameters again, first."""
+    import optuna
+
+    extra = """
+[tune]
+trials = 3
+runs = 40
+objective = "p95:peak_error_m"
+[tune.search]
+beta_outer = [1.0, 4.0]
+"""
+    spec, out = write_spec(tmp_path, runs=40, extra=extra), tmp_path / "tune"
+    proc = subprocess.Popen([*CLI, "tune", str(spec), "--out", str(out), "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "trials" / "1" / "runs.csv").is_file() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(30)
+    storage = f"sqlite:///{out / 'study.sqlite3'}"
+    killed = optuna.load_study(study_name="quadctl-tune", storage=storage).trials[-1]
+    assert killed.state == optuna.trial.TrialState.RUNNING
+    again = subprocess.run([*CLI, "tune", str(spec), "--out", str(out), "--trials", "1",
+                            "--workers", "1", "--json"], capture_output=True, text=True,
+                           timeout=300)  # fmt: skip
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "left running by a process that died" in again.stderr
+    trials = optuna.load_study(study_name="quadctl-tune", storage=storage).trials
+    assert optuna.trial.TrialState.RUNNING not in [t.state for t in trials]
+    assert trials[killed.number].state == optuna.trial.TrialState.FAIL
+    assert trials[-1].state == optuna.trial.TrialState.COMPLETE
+    assert trials[-1].params == killed.params
+
+
 def test_a_tune_study_resumes_from_its_sqlite_file(tmp_path):
     """Two trials, then one more in a new session: the study in study.sqlite3 has three,
     and best_gains.toml flies with --gains."""
