@@ -110,6 +110,7 @@ class Link:
         self.signer, self.verifier = signing if signing is not None else (None, None)
         self.peer_signs = False  # without a key: a signed frame came (a keyed peer)
         self._said: set[str] = set()
+        self.refused_from: tuple | None = None  # the last UDP address a frame was refused from
 
     @property
     def is_server(self) -> bool:
@@ -166,11 +167,13 @@ class Link:
             data, address = sock.recvfrom(RECV_BYTES)
         except (BlockingIOError, ConnectionRefusedError):
             return None  # refused: an ICMP error from an earlier send, not data
-        data = self._accept(data)
-        if data:
+        kept = self._accept(data)
+        if kept:
             self.last_address = address
             self.received += 1
-        return data
+        elif self.verifier is not None:
+            self.refused_from = address
+        return kept
 
     def _accept(self, data: bytes, stream: bool = False) -> bytes:
         """What of `data` the link lets through: with a key, the verified frames only
@@ -210,18 +213,21 @@ class Link:
         said, out = self._said, []
         v = self.verifier
         if v is not None:
+            where = self.url
+            if self.refused_from is not None:
+                where += " from {}:{}".format(*self.refused_from[:2])
             if v.unsigned and "unsigned" not in said:
                 out.append(
-                    f"refusing unsigned frames on {self.url} ({v.unsigned} so far): does the "
+                    f"refusing unsigned frames on {where} ({v.unsigned} so far): does the "
                     "other side have the same --signing-key?"
                 )
             if v.bad_signature and "bad_signature" not in said:
                 out.append(
-                    f"refusing frames on {self.url} whose signature does not verify "
+                    f"refusing frames on {where} whose signature does not verify "
                     f"({v.bad_signature} so far): a different key, or forged"
                 )
             if v.replayed and "replayed" not in said:
-                out.append(f"refusing replayed or stale frames on {self.url} ({v.replayed} so far)")
+                out.append(f"refusing replayed or stale frames on {where} ({v.replayed} so far)")
         elif self.peer_signs and "peer_signs" not in said:
             out.append(
                 f"the peer on {self.url} signs its frames and this side has no --signing-key: "

@@ -378,8 +378,9 @@ def test_up_secure_flies_with_all_of_it(secure_dir, tmp_path):
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["settle_time_s"] == pytest.approx(0.834, abs=0.03)
     assert "secured: signed MAVLink, zenoh over TLS" in res.stderr
-    summaries = [line for line in res.stderr.splitlines() if " summary " in line]
-    assert any(line.startswith("plant: summary") and "unsigned=0" in line for line in summaries)
+    plant = [line for line in res.stderr.splitlines() if line.startswith("plant: summary")]
+    refusals = [line for line in res.stderr.splitlines() if "refusing" in line]
+    assert len(plant) == 1 and " unsigned=0 " in plant[0], (plant, refusals)
     tlog = mavutil.mavlink_connection(str(tmp_path / "run" / "flight.tlog"))
     first = tlog.recv_match(type="HIL_ACTUATOR_CONTROLS")
     assert first is not None and first.get_msgbuf()[2] & 1  # signed on the wire
