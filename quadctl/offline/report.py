@@ -13,6 +13,8 @@ import numpy as np
 from quadctl.record import load
 
 PLOT_POINTS = 30_000  # a record is drawn from at most this many of its steps
+STACKED = {"left": 0.11, "right": 0.98, "bottom": 0.07, "top": 0.95, "hspace": 0.12}
+SCENE = {"left": 0.0, "right": 1.0, "bottom": 0.02, "top": 0.95}  # a 3-D plot's margins
 AXES = ("x", "y", "z")
 ANGLES = ("φ (roll)", "θ (pitch)", "ψ (yaw)")
 
@@ -46,7 +48,7 @@ def draw_report(directory: Path | str) -> list[Path]:
     ax.set_zlabel("z (up) [m]")
     ax.set_title(f"(a) 3-D trajectory — {title}")
     ax.legend()
-    written.append(save_figure(fig, directory / "path3d.png"))
+    written.append(save_figure(fig, directory / "path3d.png", SCENE))
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for i, ax in enumerate(axes):
@@ -57,7 +59,7 @@ def draw_report(directory: Path | str) -> list[Path]:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(b) position p vs p^d — {title}")
-    written.append(save_figure(fig, directory / "position.png"))
+    written.append(save_figure(fig, directory / "position.png", STACKED))
 
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for i, ax in enumerate(axes):
@@ -68,7 +70,7 @@ def draw_report(directory: Path | str) -> list[Path]:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(c) attitude η vs η^d — {title}")
-    written.append(save_figure(fig, directory / "attitude.png"))
+    written.append(save_figure(fig, directory / "attitude.png", STACKED))
 
     fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
     axes[0].plot(t, rec["thrust"])
@@ -93,7 +95,7 @@ def draw_report(directory: Path | str) -> list[Path]:
         axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(d) thrust and torques (demanded) — {title}")
-    written.append(save_figure(fig, directory / "inputs.png"))
+    written.append(save_figure(fig, directory / "inputs.png", STACKED))
     if "surface" in rec and np.any(rec["surface"]):
         written.append(_draw_sliding(rec, directory, title))
     return written
@@ -135,13 +137,18 @@ def _draw_sliding(rec: dict, directory: Path, title: str) -> Path:
         ax.legend(loc="upper right", fontsize=8, ncol=4)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"sliding-mode internals — {title}")
-    return save_figure(fig, directory / "sliding.png")
+    return save_figure(fig, directory / "sliding.png", STACKED)
 
 
-def save_figure(fig, path: Path) -> Path:
-    """Lay out, write (110 dpi) and close a figure."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+def save_figure(fig, path: Path, margins: dict | None = None) -> Path:
+    """Lay out (with fixed `margins`, as `subplots_adjust` takes them, else tightly: a
+    flight's figures are laid out alike and a tight layout would cost a draw more), write
+    (110 dpi, a fast PNG compression) and close a figure."""
+    if margins is None:
+        fig.tight_layout()
+    else:
+        fig.subplots_adjust(**margins)
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 
@@ -167,4 +174,4 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     ax.set_title(f"the fleet: {len(names)} vehicles (dashed: references)")
     if drawn:
         ax.legend(loc="upper left", fontsize="small")
-    return save_figure(fig, directory / "fleet.png")
+    return save_figure(fig, directory / "fleet.png", SCENE)
