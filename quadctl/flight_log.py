@@ -47,6 +47,7 @@ from foxglove.messages import (
 
 from bridge.frames import euler_to_quaternion
 from quadctl.metrics import MetricsStream
+from quadctl.params import LIVE_HZ
 from quadctl.processes import die_with_parent
 from quadctl.record import (
     META_SUFFIX,
@@ -62,7 +63,6 @@ from quadctl.record import (
 MCAP_FILE = "flight.mcap"
 WORLD, BODY = "world", "base_link"
 PATH_POINTS = 1000  # /path/reference holds at most this many poses
-LIVE_HZ = 30.0  # live publications per wall-clock second
 TOPICS = ("/tf", "/pose/vehicle", "/pose/estimate", "/pose/reference", "/path/reference",
           "/motors", "/wrench", "/error")  # fmt: skip
 

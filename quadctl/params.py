@@ -236,6 +236,8 @@ def shipped(name: str) -> Path:
 
 
 GAIN_PRESETS = ("paper", "tuned")
+LIVE_HZ = 30.0  # a live view's publications per wall-clock second (--foxglove)
+ESTIMATOR_SOURCES = ("auto", "accelerometer", "model")  # what a flight computer estimates from
 
 
 def load_gains(choice: str = "tuned", case: int = 1) -> Gains:

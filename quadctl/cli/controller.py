@@ -41,7 +41,7 @@ from quadctl.cli.options import (
     positive_int,
     progress_printer,
 )
-from quadctl.flight.estimator import ESTIMATOR_SOURCES
+from quadctl.params import ESTIMATOR_SOURCES
 
 MCAP_CLOSE_S = 2.0  # a controller waits this long for its MCAP follower to end the file
 

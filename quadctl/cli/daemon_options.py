@@ -195,7 +195,7 @@ def check_exposure(listen: str, signed: bool, allow_unsigned: bool) -> None:
 
 
 def add_foxglove(p) -> None:
-    from quadctl.flight_log import LIVE_HZ
+    from quadctl.params import LIVE_HZ
 
     p.add_argument(
         "--foxglove",

@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume, Notice
 from quadctl.control.laws import BSMC, build_law
 from quadctl.flight.estimator import (
-    ESTIMATOR_SOURCES,
     AccelerometerCheck,
     StateEstimator,
     accelerometer_acceleration,
@@ -34,7 +33,7 @@ from quadctl.flight.modes import Commander, Motors, Verdict
 from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, Flying, ReferenceManager
 from quadctl.model.dynamics import state_vector
-from quadctl.params import COMMAND_TIMEOUT_S, Gains, LimitParams, VehicleParams
+from quadctl.params import COMMAND_TIMEOUT_S, ESTIMATOR_SOURCES, Gains, LimitParams, VehicleParams
 from quadctl.state import ZERO3, ControlOutput, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
 

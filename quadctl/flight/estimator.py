@@ -28,8 +28,6 @@ from numba import float64, njit, types
 from quadctl.control.numeric import elapsed_since, py_min, rotation
 from quadctl.state import Vec3, VehicleState
 
-ESTIMATOR_SOURCES = ("auto", "accelerometer", "model")
-
 _F3 = types.UniTuple(float64, 3)
 _F6 = types.UniTuple(float64, 6)
 
