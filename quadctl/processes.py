@@ -10,6 +10,7 @@ daemon's clean stop: an orphan writes its logs and ends.
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import signal
 import subprocess
@@ -35,21 +36,24 @@ def die_with_parent() -> None:
         die_with(int(parent))
 
 
-def die_with(parent: int) -> None:
-    """SIGTERM when this process's parent, `parent`, dies; exit now if it has (also a pool
+def die_with(parent: int, sig: int = signal.SIGTERM) -> None:
+    """`sig` when this process's parent, `parent`, dies; exit now if it has (also a pool
     worker's initializer: its parent the process that started the pool)."""
     libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+    if libc.prctl(_PR_SET_PDEATHSIG, sig, 0, 0, 0) != 0:
         return
     if os.getppid() != parent:  # it died before the request was made
         sys.exit(f"quadctl: the process that started this one ({parent}) has exited")
 
 
 def ignore_stop_signals() -> None:
-    """The command has done its work: SIGINT and SIGTERM now change nothing. (Python puts
-    its own handlers back to the defaults as it shuts down, so a stop request arriving
-    then — `up` stopping a plant that is already ending — would kill the process, its exit
-    status −2, instead of letting it end; ignored handlers it leaves in place.)"""
+    """The command has done its work: SIGINT and SIGTERM now change nothing, and the
+    process ends quickly. (Python puts its own handlers back to the defaults as it shuts
+    down, so a stop request arriving then — `up` stopping a plant that is already ending —
+    would kill the process, its exit status −2, instead of letting it end; ignored
+    handlers it leaves in place. The objects alive now are frozen out of the collections
+    Python makes as it exits: with the compiled core loaded they took 0.4–1.2 s.)"""
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
+    gc.freeze()

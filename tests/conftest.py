@@ -70,7 +70,7 @@ def _stop_the_daemons():
 
 def quadctl_processes_of_this_run() -> dict[int, str]:
     """pid → command line of every live process (but this one) carrying this run's marker
-    and running quadctl."""
+    and running quadctl (or a multiprocessing worker of one: `up`'s plotters)."""
     marker = f"{TEST_RUN_ENV}={RUN_ID}".encode()
     found = {}
     for proc in Path("/proc").iterdir():
@@ -83,7 +83,7 @@ def quadctl_processes_of_this_run() -> dict[int, str]:
             state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
             continue
-        if "quadctl" in cmdline and state != "Z":
+        if ("quadctl" in cmdline or "multiprocessing" in cmdline) and state != "Z":
             found[int(proc.name)] = cmdline
     return found
 

@@ -116,18 +116,20 @@ def format_summary(summary: dict) -> str:
 def draw_campaign(spec: CampaignSpec, rows: list[dict[str, str]], out: Path) -> list[Path]:
     """peak_error.png (a box per gain set), peak_error_cdf.png, and
     peak_error_vs_parameters.png (the peak error against each drawn value)."""
-    from quadctl.offline.report import plt, save_figure  # pyplot on the Agg backend
+    from quadctl.offline.report import figure, save_figure
 
     sets = list(dict.fromkeys(r["gains"] for r in rows))
     peaks = {g: np.array([peak(r) for r in rows if r["gains"] == g]) for g in sets}
     shown = {g: np.where(np.isfinite(v), v, np.nan) * 1e3 for g, v in peaks.items()}
     paths = []
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = figure(figsize=(6, 4))
+    ax = fig.subplots()
     ax.boxplot([v[np.isfinite(v)] for v in shown.values()], tick_labels=sets)
     ax.set_ylabel("peak error after 10 s, worst axis (mm)")
     ax.set_title(f"{len(rows)} runs ({', '.join(sets)})")
     paths.append(save_figure(fig, out / "peak_error.png"))
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = figure(figsize=(6, 4))
+    ax = fig.subplots()
     for g, v in shown.items():
         finite = np.sort(v[np.isfinite(v)])
         ax.step(finite, np.arange(1, len(finite) + 1) / len(v), where="post", label=g)
@@ -141,7 +143,8 @@ def draw_campaign(spec: CampaignSpec, rows: list[dict[str, str]], out: Path) -> 
     if params:
         cols = min(3, len(params))
         rows_n = math.ceil(len(params) / cols)
-        fig, axes = plt.subplots(rows_n, cols, figsize=(4 * cols, 3 * rows_n), squeeze=False)
+        fig = figure(figsize=(4 * cols, 3 * rows_n))
+        axes = fig.subplots(rows_n, cols, squeeze=False)
         for ax, name in zip(axes.flat, params, strict=False):
             for g in sets:
                 mine = [r for r in rows if r["gains"] == g]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import errno
 import json
+import os
 import re
 import signal
 import socket
@@ -55,11 +56,13 @@ from quadctl.processes import spawn
 
 if TYPE_CHECKING:
     from quadctl.flight_log import FlightFollower
+    from quadctl.offline.plotter import Plotter
 
 START_TIMEOUT_S = 10.0
 COMPILE_TIMEOUT_S = 600.0  # the plant's start when it compiles the flight core first
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
+PLOT_WORKERS = min(os.cpu_count() or 1, 4)  # processes drawing the figures at the stop
 AFTER_PLANT_S = 5.0  # controllers still running this long after the plant ended are stopped
 TLOG_FILE = "flight.tlog"
 CONTROLLER_RECORD_FILE = "controller_record.npy"
@@ -405,30 +408,27 @@ def _seen_by_vehicle(outputs: list[str], vehicles: int) -> list[dict | None]:
     return by_vehicle
 
 
-def _fleet_report(args, out: Path, outputs, plant_summaries, statuses, interrupted,
-                  followers: list[FlightFollower]) -> int:  # fmt: skip
+def _fleet_report(args, out: Path, outputs, flight: _Flight, statuses, interrupted) -> int:
     """Each vehicle's metrics from its truth, its controller's and the plant's summaries,
     its plots, one plot of the fleet; one JSON object (`--json`) or a table with a row per
     vehicle."""
     from quadctl.metrics import format_fleet
-    from quadctl.offline.report import draw_fleet, draw_report
     from quadctl.reports import PLANT, PLANT_LINK
 
     vehicles = []
     seen_by_vehicle = _seen_by_vehicle(outputs, args.vehicles)
-    for i, (seen, follower) in enumerate(zip(seen_by_vehicle, followers, strict=True)):
+    for i, (seen, follower) in enumerate(zip(seen_by_vehicle, flight.followers, strict=True)):
         name = f"uav{i + 1}"
         summary = seen.pop("controller", None) if seen else None
         metrics = _truth_metrics(follower, None if seen is None or "error" in seen else seen)
-        if metrics is not None:
-            draw_report(out / name)
         vehicle = {"name": name, **(metrics or {"error": "no metrics"})}
         if summary is not None:
             vehicle["controller"] = summary
-        vehicle["plant"] = _plant_summary(plant_summaries, name, PLANT_LINK)
+        vehicle["plant"] = _plant_summary(flight.plant_summaries, name, PLANT_LINK)
         vehicles.append(vehicle)
-    plant = _plant_summary(plant_summaries, None, PLANT)
-    fleet_plot = draw_fleet(out, [v["name"] for v in vehicles])
+    plant = _plant_summary(flight.plant_summaries, None, PLANT)
+    flown = [out / v["name"] for v in vehicles if "error" not in v]
+    _, fleet_plot = flight.draw(flown, fleet=(out, [v["name"] for v in vehicles]))
     print(
         f"up: records (true states from the plant), tlogs and plots per vehicle under {out}, "
         f"the fleet in {fleet_plot}",
@@ -468,6 +468,21 @@ class _Flight:
         self.followers = [FlightFollower(d, CONTROLLER_RECORD_FILE, truth=True) for d in dirs]
         self.stop_following = threading.Event()
         self.following: list[threading.Thread] = []
+        self.plotter: Plotter | None = None  # started with the flight: a stop only draws
+
+    def draw(self, directories: list[Path], fleet: tuple[Path, list[str]] | None = None):
+        """The figures of each directory's record (and the fleet's), by the plotter."""
+        if self.plotter is None:
+            self.start_plotter()
+        try:
+            return self.plotter.draw(directories, fleet)
+        finally:
+            self.plotter.close()  # the workers end while the report is printed
+
+    def start_plotter(self) -> None:
+        from quadctl.offline.plotter import Plotter
+
+        self.plotter = Plotter(PLOT_WORKERS)
 
 
 def _build(args, out: Path) -> tuple[list[str], list[list[str]], str | None]:
@@ -507,6 +522,7 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
         flight.controllers.append(controller)
     flight.procs[1:1] = flight.controllers  # stopped before the router: it carries their last words
     flight.following = [f.follow(flight.stop_following) for f in flight.followers]
+    flight.start_plotter()
 
 
 def _watch(flight: _Flight) -> None:
@@ -580,8 +596,12 @@ def fly_up(args) -> int:
         return _report(args, out, flight, interrupted)
     except KeyboardInterrupt:
         print(f"up: stopped at once; not written: {NOT_WRITTEN}", file=sys.stderr)
+        if flight.plotter is not None:
+            flight.plotter.close(at_once=True)
         return 130
     finally:
+        if flight.plotter is not None:
+            flight.plotter.close()
         signal.signal(signal.SIGINT, previous_int)
         signal.signal(signal.SIGTERM, previous)
 
@@ -593,8 +613,7 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     if flight.relay is not None:
         flight.relay.join(2.0)  # the plant has exited: its summary is the stream's last line
     if args.vehicles > 1:
-        return _fleet_report(args, out, outputs, flight.plant_summaries, statuses,
-                             interrupted, flight.followers)  # fmt: skip
+        return _fleet_report(args, out, outputs, flight, statuses, interrupted)
     from quadctl.reports import PLANT
 
     stdout = outputs[0] if outputs else ""
@@ -604,9 +623,7 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     if metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1
-    from quadctl.offline.report import draw_report
-
-    plots = draw_report(out)
+    (plots,), _ = flight.draw([out])
     print(
         f"up: record (true states from the plant), {TLOG_FILE}, flight.mcap and {len(plots)} "
         f"plots written to {out}",

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from quadctl.record import load
@@ -30,49 +27,79 @@ def _title(rec: dict) -> str:
     return ", ".join(parts)
 
 
-def draw_report(directory: Path | str) -> list[Path]:
-    """Write path3d.png, position.png, attitude.png and inputs.png next to the record (a
-    long flight's drawn from every k-th step, at most `PLOT_POINTS`)."""
-    directory = Path(directory)
-    rec = load(directory, at_most=PLOT_POINTS)
-    t, p, pd = rec["t"], rec["position"], rec["position_d"]
-    title = _title(rec)
-    written = []
+def figure(**options):
+    """A new matplotlib figure, drawn by Agg, outside pyplot's registry (matplotlib is
+    imported at the first figure: a process that only starts plotting workers never
+    imports it)."""
+    from matplotlib.figure import Figure
 
-    fig = plt.figure(figsize=(7, 6))
+    return Figure(**options)
+
+
+FIGURES = ("path3d", "position", "attitude", "inputs", "sliding")  # a flight's, in order
+
+
+def draw_report(directory: Path | str) -> list[Path]:
+    """Write path3d.png, position.png, attitude.png, inputs.png (and sliding.png, with the
+    sliding-mode internals) next to the record (a long flight's drawn from every k-th
+    step, at most `PLOT_POINTS`)."""
+    rec = load(directory, at_most=PLOT_POINTS)
+    drawn = (draw_figure(rec, directory, name) for name in FIGURES)
+    return [path for path in drawn if path is not None]
+
+
+def draw_figure(rec: dict, directory: Path | str, name: str) -> Path | None:
+    """One of `FIGURES` of the record `rec`, written to directory/<name>.png (None: no
+    sliding-mode internals in the record to draw)."""
+    if name == "sliding" and not ("surface" in rec and np.any(rec["surface"])):
+        return None
+    path = Path(directory) / f"{name}.png"
+    return save_figure(_DRAW[name](rec, _title(rec)), path, SCENE if name == "path3d" else STACKED)
+
+
+def _path3d(rec: dict, title: str):
+    fig = figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
-    ax.plot(*pd.T, "--", label="desired $p^d$")
-    ax.plot(*p.T, label="actual $p$")
+    ax.plot(*rec["position_d"].T, "--", label="desired $p^d$")
+    ax.plot(*rec["position"].T, label="actual $p$")
     ax.set_xlabel("x (E) [m]")
     ax.set_ylabel("y (N) [m]")
     ax.set_zlabel("z (up) [m]")
     ax.set_title(f"(a) 3-D trajectory — {title}")
     ax.legend()
-    written.append(save_figure(fig, directory / "path3d.png", SCENE))
+    return fig
 
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+
+def _against(rec: dict, title: str, column: str, labels, desired, actual, units: str, what):
+    """Three stacked panels: `column`'s desired against its actual, axis by axis."""
+    t = rec["t"]
+    fig = figure(figsize=(8, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     for i, ax in enumerate(axes):
-        ax.plot(t, pd[:, i], "--", label=f"${AXES[i]}^d$")
-        ax.plot(t, p[:, i], label=f"${AXES[i]}$")
-        ax.set_ylabel(f"{AXES[i]} [m]")
+        ax.plot(t, rec[f"{column}_d"][:, i], "--", label=desired(i))
+        ax.plot(t, rec[column][:, i], label=actual(i))
+        ax.set_ylabel(f"{labels[i]} [{units}]")
         ax.legend(loc="upper left")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(f"(b) position p vs p^d — {title}")
-    written.append(save_figure(fig, directory / "position.png", STACKED))
+    axes[0].set_title(f"{what} — {title}")
+    return fig
 
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
-    for i, ax in enumerate(axes):
-        ax.plot(t, rec["attitude_d"][:, i], "--", label="desired")
-        ax.plot(t, rec["attitude"][:, i], label="actual")
-        ax.set_ylabel(f"{ANGLES[i]} [rad]")
-        ax.legend(loc="upper left")
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("time [s]")
-    axes[0].set_title(f"(c) attitude η vs η^d — {title}")
-    written.append(save_figure(fig, directory / "attitude.png", STACKED))
 
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 8))
+def _position(rec: dict, title: str):
+    return _against(rec, title, "position", AXES, lambda i: f"${AXES[i]}^d$",
+                    lambda i: f"${AXES[i]}$", "m", "(b) position p vs p^d")  # fmt: skip
+
+
+def _attitude(rec: dict, title: str):
+    return _against(rec, title, "attitude", ANGLES, lambda i: "desired", lambda i: "actual",
+                    "rad", "(c) attitude η vs η^d")  # fmt: skip
+
+
+def _inputs(rec: dict, title: str):
+    t = rec["t"]
+    fig = figure(figsize=(8, 8))
+    axes = fig.subplots(4, 1, sharex=True)
     axes[0].plot(t, rec["thrust"])
     axes[0].set_ylabel("$u_{th}$ [N]")
     for i, name in enumerate(("τ_φ", "τ_θ", "τ_ψ")):
@@ -82,23 +109,12 @@ def draw_report(directory: Path | str) -> list[Path]:
         ax.grid(True, alpha=0.3)
     sat = rec["saturated"]
     if np.any(sat):
-        axes[0].fill_between(
-            t,
-            0,
-            1,
-            where=sat,
-            transform=axes[0].get_xaxis_transform(),
-            color="red",
-            alpha=0.15,
-            label="motor at a limit",
-        )
+        axes[0].fill_between(t, 0, 1, where=sat, transform=axes[0].get_xaxis_transform(),
+                             color="red", alpha=0.15, label="motor at a limit")  # fmt: skip
         axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"(d) thrust and torques (demanded) — {title}")
-    written.append(save_figure(fig, directory / "inputs.png", STACKED))
-    if "surface" in rec and np.any(rec["surface"]):
-        written.append(_draw_sliding(rec, directory, title))
-    return written
+    return fig
 
 
 def _gains_of(rec: dict):
@@ -111,7 +127,7 @@ def _gains_of(rec: dict):
         return None
 
 
-def _draw_sliding(rec: dict, directory: Path, title: str) -> Path:
+def _sliding(rec: dict, title: str):
     """sliding.png: s_o (29) and ξ^e (6) against their boundary layers ±ε, and the
     estimated lumped disturbances Δf̂_o, Δf̂_I against ±β_o, ±β_I — inside the bands the
     reaching conditions (26), (36) hold."""
@@ -123,7 +139,8 @@ def _draw_sliding(rec: dict, directory: Path, title: str) -> Path:
         ("disturbance_outer", "$Δ\\hat f_o$ [m/s²]", "beta_outer", "β_o"),
         ("disturbance_inner", "$Δ\\hat f_I$ [rad/s²]", "beta_inner", "β_I"),
     )
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 9))
+    fig = figure(figsize=(8, 9))
+    axes = fig.subplots(4, 1, sharex=True)
     for ax, (column, label, bound, name) in zip(axes, panels, strict=True):
         for i in range(3):
             ax.plot(t, rec[column][:, i], lw=0.8, label=AXES[i])
@@ -137,19 +154,22 @@ def _draw_sliding(rec: dict, directory: Path, title: str) -> Path:
         ax.legend(loc="upper right", fontsize=8, ncol=4)
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"sliding-mode internals — {title}")
-    return save_figure(fig, directory / "sliding.png", STACKED)
+    return fig
+
+
+_DRAW = {"path3d": _path3d, "position": _position, "attitude": _attitude,
+         "inputs": _inputs, "sliding": _sliding}  # fmt: skip
 
 
 def save_figure(fig, path: Path, margins: dict | None = None) -> Path:
     """Lay out (with fixed `margins`, as `subplots_adjust` takes them, else tightly: a
     flight's figures are laid out alike and a tight layout would cost a draw more), write
-    (110 dpi, a fast PNG compression) and close a figure."""
+    (110 dpi, a fast PNG compression) a figure."""
     if margins is None:
         fig.tight_layout()
     else:
         fig.subplots_adjust(**margins)
     fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
-    plt.close(fig)
     return path
 
 
@@ -157,7 +177,7 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     """fleet.png: every vehicle's true 3-D path (and its reference, dashed) in one plot,
     from the records under directory/<name>/."""
     directory = Path(directory)
-    fig = plt.figure(figsize=(8, 7))
+    fig = figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     drawn = 0
     for name in names:
@@ -175,3 +195,46 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     if drawn:
         ax.legend(loc="upper left", fontsize="small")
     return save_figure(fig, directory / "fleet.png", SCENE)
+
+
+def start_worker(parent: int) -> None:
+    """A plotting worker: killed when `parent` dies, deaf to the stop signals a terminal or
+    `timeout` sends the whole process group (the parent stops it), yielding the CPU to
+    anything else; then warmed up."""
+    import os
+    import signal
+
+    from quadctl.processes import die_with
+
+    die_with(parent, signal.SIGKILL)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    os.nice(19)
+    _warm_up()
+
+
+def _warm_up() -> None:
+    """One small figure of each kind drawn to memory (the first costs several times the
+    next)."""
+    import io
+
+    t = np.linspace(0.0, 1.0, 50)
+    wave = np.sin(np.outer(t, [1.0, 2.0, 3.0]))
+    rec = {"t": t, "thrust": t, "torque": wave, "saturated": t > 0.5}
+    for column in ("position", "attitude", "surface", "rate_error", "disturbance_outer",
+                   "disturbance_inner"):  # fmt: skip
+        rec[column] = rec[f"{column}_d"] = wave
+    for name in FIGURES:
+        fig = _DRAW[name](rec, "")
+        fig.subplots_adjust(**(SCENE if name == "path3d" else STACKED))
+        fig.savefig(io.BytesIO(), dpi=110, pil_kwargs={"compress_level": 1})
+
+
+def draw_one(directory: Path | str, name: str) -> Path | None:
+    """A worker's job: one figure of the record in `directory`."""
+    return draw_figure(_record(str(directory)), directory, name)
+
+
+@functools.lru_cache(maxsize=4)
+def _record(directory: str) -> dict:
+    return load(directory, at_most=PLOT_POINTS)

@@ -47,15 +47,22 @@ def mcap_contents(path) -> tuple[dict[str, int], dict]:
 
 
 @pytest.mark.parametrize(
-    "how", ["SIGINT", "SIGINT, started with it ignored", "SIGTERM", "SIGTERM to the group"]
+    "how",
+    [
+        "SIGINT",
+        "SIGINT, started with it ignored",
+        "SIGTERM",
+        "SIGTERM to the group",
+        "SIGINT to the group",
+    ],
 )
 def test_a_stop_by_signal_ends_every_process_with_every_log_written(tmp_path, how):
     out = tmp_path / "run"
     up, procs = flying_up(out, "--json", sigint_ignored="ignored" in how)
     how = how.split(",")[0]
     assert len(procs) >= 2  # the plant and the controller
-    if how == "SIGTERM to the group":
-        os.killpg(up.proc.pid, signal.SIGTERM)  # what timeout(1), systemd, docker stop do
+    if how.endswith("to the group"):  # timeout(1), systemd, docker stop; a terminal's Ctrl-C
+        os.killpg(up.proc.pid, getattr(signal, how.split()[0]))
     else:
         up.proc.send_signal(getattr(signal, how))
     assert _wait(up) == 130, up.lines[-10:]
@@ -82,9 +89,11 @@ def _wait(up: Daemon) -> int | None:
 def test_sigkill_of_up_leaves_no_orphan_and_readable_records(tmp_path):
     out = tmp_path / "run"
     up, procs = flying_up(out)
+    plotters = [p for p in procs if b"multiprocessing" in Path(f"/proc/{p}/cmdline").read_bytes()]
+    assert plotters  # started with the flight, to draw its figures at the stop
     up.proc.kill()
     up.proc.wait(5)
-    assert not wait_gone(procs, GONE_S), "the plant or controller outlived a SIGKILLed up"
+    assert not wait_gone(procs, GONE_S), "a process up started outlived a SIGKILLed up"
     truth, seen = load(out / TRUTH_FILE), load(out / CONTROLLER_RECORD_FILE)
     assert len(truth["t"]) > 500 and len(seen["t"]) > 500  # what was flown, up to a block
 
