@@ -314,3 +314,14 @@ def test_offboard_setpoints_that_cannot_be_flown_are_refused():
             local(IGNORE_VEL_ACC, m2.MAV_FRAME_BODY_FRD), (0, 0, 2), 0, home, (0, 0, 0),
             DEFAULT_VOLUME,
         )  # fmt: skip
+
+
+def test_pos_dob_ff_feeds_the_observer_forward_in_the_flying_law(link):
+    from quadctl.control.position import IP_FEEDFORWARD
+
+    assert BY_NAME["POS_DOB_FF"].get(link.fc) == 0.0  # the paper's law by default
+    (echo,) = of("PARAM_VALUE", link.send(link.gcs.param_set_encode(1, 1, b"POS_DOB_FF", 1.0, 9)))
+    assert echo.param_value == 1.0 and link.fc.gains.disturbance_feedforward == 1.0
+    assert link.fc.law.position.P[IP_FEEDFORWARD] == 1.0  # retuned in flight
+    out = link.send(link.gcs.param_set_encode(1, 1, b"POS_DOB_FF", 1.5, 9))
+    assert "outside [0, 1]" in texts(out) and link.fc.gains.disturbance_feedforward == 1.0

@@ -92,6 +92,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("POS_EPS", "ISMC boundary layer, m/s", 0.0, 10.0, _gain("boundary_outer")),
     _p("POS_INT_LIM", "ISMC ∫p^e clamp, m s", 0.01, 100.0, _gain("integral_limit")),
     _p("POS_INT_BAND", "ISMC ∫p^e runs within, m", 0.01, 1000.0, _gain("integral_band")),
+    _p("POS_DOB_FF", "Δf̂_o share fed forward", 0.0, 1.0, _gain("disturbance_feedforward")),
     _p("CMD_FILT_BW", "command filter bandwidth, rad/s", 1.0, 500.0, _gain("filter_bandwidth")),
     _p("MPC_TILTMAX_AIR", "tilt limit, deg", 5.0, 85.0, _gain("max_tilt_deg")),
     _p("MPC_THR_MAX", "thrust limit, share of the motors'", 0.1, 1.0, _gain("max_thrust_fraction")),
