@@ -31,6 +31,7 @@ from sitl_harness import (
 from bridge import schemas
 from bridge.frames import LocalTangentPlane, geodetic_to_enu
 from bridge.mavlink import mavlink2 as m2
+from quadctl.flight.gcs.params import PARAMETERS
 from quadctl.record import TRUTH_FILE
 
 mavsdk = pytest.importorskip("mavsdk", reason="pip install mavsdk (in the test extra)")
@@ -234,7 +235,7 @@ def test_parameters_listed_set_with_effect_refused_and_saved(vehicle, tmp_path):
     every = param.get_all_params()
     names = {p.name for p in every.float_params}
     assert {"ATT_GAMMA_R", "POS_ALPHA1", "MPC_XY_CRUISE", "MIS_TAKEOFF_ALT"} <= names
-    assert len(every.float_params) == 23 and not every.int_params
+    assert len(every.float_params) == len(PARAMETERS) and not every.int_params
     param.set_param_float("MPC_XY_CRUISE", 1.5)
     assert param.get_param_float("MPC_XY_CRUISE") == pytest.approx(1.5)
     with pytest.raises(Exception):  # noqa: B017 - MAVSDK's ParamError, whatever its result
