@@ -72,6 +72,31 @@ def _check_path(
     return traj
 
 
+def plan_targets(cmd, traj: Trajectory, radius: float) -> list[dict]:
+    """The points a plan flies to, for the report: each one's position, when the reference
+    passes it (`t`) and its acceptance radius; a mission's waypoints, a waypoints command's,
+    the end of a setpoint, goto, takeoff or hover; none for the rest (a helix, a landing)."""
+    if isinstance(cmd, WaypointsCommand) and isinstance(traj, MinimumJerkWaypoints):
+        times = traj.waypoint_times
+        points = [(w.position, t, radius) for w, t in zip(cmd.waypoints, times, strict=False)]
+    elif isinstance(cmd, MissionPlan) and isinstance(traj, MissionTrajectory):
+        items = [(i, it) for i, it in enumerate(cmd.items) if it.kind == "waypoint"]
+        points = [(it.position, traj.item_times[i], it.acceptance or radius)
+                  for i, it in items if i in traj.item_times]  # fmt: skip
+    elif _ends_at_a_point(cmd) and traj.end_time is not None:
+        points = [(traj.sample(traj.end_time).position, traj.end_time, radius)]
+    else:
+        points = []
+    return [{"position": [float(c) for c in p], "t": float(t), "radius": float(r)}
+            for p, t, r in points]  # fmt: skip
+
+
+def _ends_at_a_point(cmd) -> bool:
+    if isinstance(cmd, TrajectoryCommand):
+        return cmd.type == "hover"
+    return isinstance(cmd, SetpointCommand | Goto | Takeoff)
+
+
 LAND_BELOW_M = 0.2  # a landing aims this far below the ground: the ground stops it
 #: plans never refused by `plan_check` (the fleet's separation): getting down, stopping
 UNCHECKED_KINDS = frozenset({"land", "hold", "takeoff", "rtl"})
@@ -216,6 +241,7 @@ class _Request:
     route: str = "zenoh"
     attempt: int = 0
     received: float = field(default_factory=time.perf_counter)
+    received_t: float | None = None  # the flight's time when it arrived (the last step's)
 
 
 @dataclass
@@ -223,6 +249,10 @@ class _Plan:
     request: _Request
     trajectory: Trajectory
     t_switch: float
+    targets: list[dict] = field(default_factory=list)  # `plan_targets`
+
+
+FLOWN_KEPT = 10_000  # commands kept in `flown`, the newest
 
 
 class ReferenceManager:
@@ -248,6 +278,9 @@ class ReferenceManager:
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         # wall seconds from a command's arrival to the first control step that flies it
         self.latencies: collections.deque[float] = collections.deque(maxlen=10_000)
+        #: what was flown, in order: the start, then each command from its first step (kind,
+        #: route, mode, t_received, t_start, latency_s, targets): the report's segments
+        self.flown: collections.deque[dict] = collections.deque(maxlen=FLOWN_KEPT)
         self.late_plans = 0  # plans that arrived after their switch time and were redone
         self._cv = threading.Condition()
         self._queued: _Request | None = None
@@ -264,7 +297,7 @@ class ReferenceManager:
         self._next_waypoint = 0
         self._finished = False
         self._closed = False
-        self._arrival: float | None = None  # when the command now switching in arrived
+        self._switching: _Plan | None = None  # the plan switched in, not yet flying
         self._answers: queue.SimpleQueue = queue.SimpleQueue()
         self._notifier = threading.Thread(target=self._notify_loop, name="answers", daemon=True)
         self._notifier.start()
@@ -279,7 +312,7 @@ class ReferenceManager:
         """Queue a decoded command; `done(ok, error)` is called once it is taken or refused.
         A newer command replaces one that is still waiting (latest wins). `route`: where
         it came from (zenoh, mavlink, commander), told in the `accepted` event."""
-        request = _Request(kind, cmd, done, route)
+        request = _Request(kind, cmd, done, route, received_t=self._t)
         with self._cv:
             if self._closed:
                 self._answer(request, False, "controller stopping")
@@ -327,18 +360,38 @@ class ReferenceManager:
 
     def sample(self, t: float) -> Reference:
         """p^d, ṗ^d, p̈^d, ψ^d at control step time t (call once per step, t increasing)."""
+        if self._t is None:
+            self.flown.append({"kind": self.active.name, "route": "start",
+                               "mode": self.active.name, "t_start": t})  # fmt: skip
         self._note_time(t)
         if self._ready is not None or self._planning_until is not None:
             self._take_plan(t)
         active = self.active
         if isinstance(active, Chain) and t >= active.t_switch:
             active = self.active = active.second
-            if self._arrival is not None:
-                self.latencies.append(time.perf_counter() - self._arrival)
-                self._arrival = None
+            if self._switching is not None:
+                self._log_flown(self._switching)
+                self._switching = None
         ref = active.sample(t)
         self._watch(active, t)
         return ref
+
+    def _log_flown(self, ready: _Plan) -> None:
+        """A command's first step: its latency, its entry in `flown`."""
+        request = ready.request
+        latency = time.perf_counter() - request.received
+        self.latencies.append(latency)
+        entry = {
+            "kind": request.kind,
+            "route": request.route,
+            "mode": ready.trajectory.name,
+            "t_start": ready.t_switch,
+            "latency_s": latency,
+            "targets": ready.targets,
+        }
+        if request.received_t is not None:
+            entry["t_received"] = request.received_t
+        self.flown.append(entry)
 
     def _note_time(self, t: float) -> None:
         if self.lockstep:  # the simulated rate only sizes the real-time planning margin
@@ -378,7 +431,7 @@ class ReferenceManager:
         request = ready.request
         if t <= ready.t_switch + half:
             self.active = Chain(self.active, ready.trajectory, ready.t_switch)
-            self._arrival = request.received
+            self._switching = ready
             self.events.append(
                 {
                     "event": Event.ACCEPTED,
@@ -454,6 +507,7 @@ class ReferenceManager:
             try:
                 start = base.sample(t_switch)
                 traj = plan(request.cmd, start, t_switch, self.limits, self.volume, self.flying)
+                targets = plan_targets(request.cmd, traj, self.limits.acceptance_radius)
                 error = None
                 check = self.plan_check
                 if check is not None and request.kind not in UNCHECKED_KINDS:
@@ -468,7 +522,7 @@ class ReferenceManager:
                 dropped = self._planning_dropped
                 self._planning = self._planning_until = None
                 if error is None and not dropped:
-                    self._ready = _Plan(request, traj, t_switch)
+                    self._ready = _Plan(request, traj, t_switch, targets)
                 else:
                     self._answer(request, False, error or "planning timed out")
                 self._cv.notify_all()

@@ -115,6 +115,37 @@ def test_waypoints_are_reached_and_reported():
         m.close()
 
 
+def test_what_was_flown_is_logged_for_the_report():
+    """The start, then each command from its first step: when it arrived (flight time) and
+    began, its latency, the points it flies to with the reference's time at each."""
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT)
+    try:
+        fly(m, 0.0, 500)
+        done = Outcome()
+        points = (Waypoint((1.0, 0.0, 1.0)), Waypoint((1.0, 1.0, 1.5)))
+        m.submit("waypoints", WaypointsCommand(points, 1.0), done)
+        samples = fly_until(m, 500 * DT, done, 5)
+        done = Outcome()
+        m.submit("setpoint", SetpointCommand((0.0, 0.0, 2.0)), done, route="mavlink")
+        fly_until(m, samples[-1][0] + DT, done, 5)
+        start, waypoints, setpoint = m.flown
+        assert start == {"kind": "hover", "route": "start", "mode": "hover", "t_start": 0.0}
+        assert waypoints["kind"] == "waypoints" and waypoints["route"] == "zenoh"
+        assert waypoints["t_received"] == pytest.approx(499 * DT)
+        assert waypoints["t_received"] < waypoints["t_start"] and waypoints["latency_s"] > 0
+        targets = waypoints["targets"]
+        assert [w["position"] for w in targets] == [[1.0, 0.0, 1.0], [1.0, 1.0, 1.5]]
+        assert waypoints["t_start"] < targets[0]["t"] < targets[1]["t"]
+        assert targets[0]["radius"] == LIMITS.acceptance_radius
+        assert setpoint["route"] == "mavlink" and setpoint["mode"] == "setpoint"
+        (end,) = setpoint["targets"]
+        assert end["position"] == [0.0, 0.0, 2.0]
+        assert m.active.sample(end["t"]).position == pytest.approx((0.0, 0.0, 2.0))
+        assert m.active.sample(end["t"] - 0.1).position != pytest.approx((0.0, 0.0, 2.0))
+    finally:
+        m.close()
+
+
 def test_hover_without_position_holds_where_the_reference_is():
     m = ReferenceManager(Hover((3.0, -2.0, 4.0)), LIMITS, FlightVolume(), DT)
     try:
