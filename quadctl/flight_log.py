@@ -230,10 +230,12 @@ def write_mcap(directory: Path | str, rec: dict, metrics: dict | None = None) ->
 
 
 def _text(value) -> str:
-    """A metadata value (MCAP metadata is text): its JSON."""
+    """A metadata value (MCAP metadata is text): its JSON (`reports.json_text`)."""
+    from quadctl.reports import json_text
+
     if isinstance(value, np.ndarray | np.generic):
         value = value.tolist()
-    return json.dumps(value)
+    return json_text(value)
 
 
 class LiveView:

@@ -10,6 +10,7 @@ from numba import float64, njit, void
 
 STEADY_STATE_FROM_S = 10.0
 SETTLE_FRACTION = 0.1
+NO_OFFSET_M = 1e-3  # an initial z error smaller than this has no overshoot to speak of
 
 METRIC_KEYS = (
     "settle_time_s",
@@ -115,7 +116,7 @@ def metrics_of(M: np.ndarray, dt: float) -> dict:
         rms = peak = None
     return {
         "settle_time_s": float(M[M_SETTLE]) if rows and not M[M_OUTSIDE] else None,
-        "overshoot_z": float(M[M_OVERSHOOT]),
+        "overshoot_z": float(M[M_OVERSHOOT]) if abs(M[M_EZ0]) >= NO_OFFSET_M else None,
         "rms_error_m": rms,
         "peak_error_m": peak,
         "peak_motor_speed": float(M[M_OMEGA_MAX]) if rows else None,
@@ -130,7 +131,8 @@ def flight_metrics(rec: dict[str, np.ndarray], dt: float) -> dict:
     - settle_time_s: first time after which ‖p^d − p‖ stays below 10 % of its initial
       value (√2 m on the paper's path); None if it never settles.
     - overshoot_z: largest excursion of z past z^d after z first reaches z^d and
-      before t = 10 s, as a fraction of the initial z error (0.05 = 5 %); 0 if it never crosses.
+      before t = 10 s, as a fraction of the initial z error (0.05 = 5 %); 0 if it never
+      crosses; None with no initial z error (under NO_OFFSET_M).
     - rms_error_m, peak_error_m: per axis [x, y, z] over t ≥ 10 s (None if shorter).
     - peak_motor_speed: rad/s; motor_saturation_s: time with any motor at a limit.
     - torque_effort_Nms: ∫‖τ‖ dt over the flight, N m s (what the control costs).
@@ -182,17 +184,31 @@ def _fmt(value, unit: str = "", digits: int = 3) -> str:
     return f"{value:.{digits}f}{unit}"
 
 
+def _percent(fraction: float | None) -> str:
+    return "n/a (no initial z offset)" if fraction is None else _fmt(100.0 * fraction, " %", 1)
+
+
 def format_metrics(m: dict, header: str) -> str:
-    """The metrics table printed at the end of every run."""
+    """The table printed at the end of every run: the paper's metrics, or the flight
+    report (`report: flight`, `quadctl.flight_report`) for a flight that is not the paper's."""
+    if m.get("report") == "flight":
+        return format_flight(m, header)
     settle = m.get("settle_time_s")
     rows = [
         (
             "settle time (‖p^e‖ < 10 % of initial)",
             "never" if settle is None else _fmt(settle, " s"),
         ),
-        ("overshoot in z", _fmt(100.0 * m["overshoot_z"], " %", 1)),
+        ("overshoot in z", _percent(m["overshoot_z"])),
         ("RMS error after 10 s [x, y, z]", _fmt(m.get("rms_error_m"), " m", 4)),
         ("peak error after 10 s [x, y, z]", _fmt(m.get("peak_error_m"), " m", 4)),
+    ]
+    return _table(header, rows + _common_rows(m))
+
+
+def _common_rows(m: dict) -> list[tuple[str, str]]:
+    """The rows every flight has: the motors, the effort, the clock."""
+    rows = [
         ("peak motor speed", _fmt(m["peak_motor_speed"], " rad/s", 0)),
         ("time at a motor limit", _fmt(m["motor_saturation_s"], " s")),
         ("torque effort ∫‖τ‖ dt", _fmt(m.get("torque_effort_Nms"), " N m s")),
@@ -201,37 +217,124 @@ def format_metrics(m: dict, header: str) -> str:
         rows.append(("wall time", _fmt(m["wall_time_s"], " s", 2)))
     if m.get("realtime_factor") is not None:
         rows.append(("real-time factor", _fmt(m["realtime_factor"], "x", 1)))
+    return rows
+
+
+def _table(header: str, rows: list[tuple[str, str]]) -> str:
     width = max(len(name) for name, _ in rows)
     lines = [header, "-" * max(len(header), width + 20)]
     lines += [f"{name:<{width}}  {value}" for name, value in rows]
     return "\n".join(lines)
 
 
+def _stats(e: dict | None) -> str:
+    """RMS, p95 and peak of an error (`flight_report.error_stats`)."""
+    if e is None:
+        return "n/a"
+    return ", ".join(f"{k} {_fmt(e[f'{k.lower()}_m'], ' m', 4)}" for k in ("RMS", "p95", "peak"))
+
+
+SEGMENTS_SHOWN = 20  # a flight of more commands shows its first and last half of these
+
+
+def format_flight(m: dict, header: str) -> str:
+    """The flight report: the tracking error of the whole flight and the rows every flight
+    has, then a row per command flown, the points it flew to under it."""
+    rows = [("tracking error ‖p^d − p‖", _stats(m["tracking_error_m"])), *_common_rows(m)]
+    segs = m["segments"]
+    half = SEGMENTS_SHOWN // 2
+    shown = segs if len(segs) <= SEGMENTS_SHOWN else [*segs[:half], None, *segs[-half:]]
+    table = [("command", "route", "from s", "arrived s", "latency ms", "RMS m", "p95 m",
+              "peak m")]  # fmt: skip
+    points: dict[int, list[str]] = {}
+    for seg in shown:
+        if seg is None:
+            points[len(table) - 1] = [f"… {len(segs) - 2 * half} more commands (all in --json)"]
+            continue
+        table.append(_segment_row(seg))
+        points[len(table) - 1] = [_point_line(w, "t_received_s" in seg) for w in seg["waypoints"]]
+    return _table(header, rows) + "\n\n" + _columns(table, points)
+
+
+def _segment_row(seg: dict) -> tuple[str, ...]:
+    e = seg.get("tracking_error_m") or {}
+    received, latency = seg.get("t_received_s"), seg.get("latency_s")
+    return (
+        seg["command"], seg["route"], f"{seg['t_start_s']:.3f}",
+        "—" if received is None else f"{received:.3f}",
+        "—" if latency is None else f"{latency * 1e3:.1f}",
+        *(_fmt(e.get(k), "", 4) for k in ("rms_m", "p95_m", "peak_m")),
+    )  # fmt: skip
+
+
+def _point_line(w: dict, arrived: bool) -> str:
+    """A point flown to, under its command's row: when it was reached, or how close."""
+    where = "[" + ", ".join(f"{c:.2f}" for c in w["position"]) + "]"
+    within = f"within {w['radius_m']:.2f} m; closest {_fmt(w['closest_m'], ' m')}"
+    if "t_reached_s" not in w:
+        return f"  → {where}: not reached ({within})"
+    since = "after it arrived" if arrived else "after the start"
+    when = f"reached at {w['t_reached_s']:.3f} s, {w['time_to_s']:.3f} s {since}"
+    return f"  → {where}: {when} ({within})"
+
+
+def _columns(rows: list[tuple[str, ...]], below: dict[int, list[str]] | None = None) -> str:
+    """Rows as aligned columns (text left, numbers right), lines `below[i]` under row i."""
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    lines = []
+    for i, r in enumerate(rows):
+        cells = [c.ljust(w) if k < 2 or i == 0 else c.rjust(w)
+                 for k, (c, w) in enumerate(zip(r, widths, strict=True))]  # fmt: skip
+        lines.append("  ".join(cells).rstrip())
+        lines += (below or {}).get(i, [])
+    return "\n".join(lines)
+
+
 def format_fleet(report: dict, header: str) -> str:
-    """A fleet's table: a row per vehicle (worst axis of the errors), then the plant's
-    clock."""
-    rows = [("vehicle", "settle s", "RMS m (worst)", "peak m (worst)", "at limit s")]
+    """A fleet's tables: a row per vehicle, the paper's flights (worst axis of the errors)
+    apart from the others (`report: flight`), then the plant's clock."""
+    paper = [("vehicle", "settle s", "RMS m (worst)", "peak m (worst)", "at limit s")]
+    flight = [("vehicle", "commands", "RMS m", "p95 m", "peak m", "latency ms (max)",
+               "at limit s")]  # fmt: skip
     for v in report["vehicles"]:
         if "error" in v:
-            rows.append((v["name"], v["error"], "", "", ""))
-            continue
-        settle = v.get("settle_time_s")
-        rms, peak = v.get("rms_error_m"), v.get("peak_error_m")
-        rows.append((
-            v["name"],
-            "never" if settle is None else f"{settle:.3f}",
-            "n/a" if rms is None else f"{max(rms):.4f}",
-            "n/a" if peak is None else f"{max(peak):.4f}",
-            f"{v['motor_saturation_s']:.3f}",
-        ))  # fmt: skip
-    widths = [max(len(r[k]) for r in rows) for k in range(5)]
-    lines = [header, "-" * max(len(header), sum(widths) + 8)]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+            paper.append((v["name"], v["error"], "", "", ""))
+        elif v.get("report") == "flight":
+            flight.append(_fleet_flight_row(v))
+        else:
+            paper.append(_fleet_paper_row(v))
+    tables = [_columns(t) for t in (paper, flight) if len(t) > 1]
+    width = max(len(line) for t in tables for line in t.splitlines())
+    lines = [header, "-" * max(len(header), width), "\n\n".join(tables)]
     plant = report.get("plant", {})
     keys = ("steps", "sim_s", "wall_s", "missed_deadlines", "jitter_p99_us")
     if plant:
         lines.append("plant: " + ", ".join(f"{k} {plant[k]}" for k in keys if k in plant))
     return "\n".join(lines)
+
+
+def _fleet_paper_row(v: dict) -> tuple[str, ...]:
+    settle = v.get("settle_time_s")
+    rms, peak = v.get("rms_error_m"), v.get("peak_error_m")
+    return (
+        v["name"],
+        "never" if settle is None else f"{settle:.3f}",
+        "n/a" if rms is None else f"{max(rms):.4f}",
+        "n/a" if peak is None else f"{max(peak):.4f}",
+        f"{v['motor_saturation_s']:.3f}",
+    )
+
+
+def _fleet_flight_row(v: dict) -> tuple[str, ...]:
+    e = v["tracking_error_m"] or {}
+    latencies = [s["latency_s"] for s in v["segments"] if "latency_s" in s]
+    return (
+        v["name"],
+        str(len(latencies)),
+        *(_fmt(e.get(k), "", 4) for k in ("rms_m", "p95_m", "peak_m")),
+        f"{max(latencies) * 1e3:.1f}" if latencies else "—",
+        f"{v['motor_saturation_s']:.3f}",
+    )
 
 
 CHATTER_CUTOFF_HZ = 5.0  # the torque above this is chattering

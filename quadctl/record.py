@@ -311,6 +311,13 @@ def load(path: Path | str, at_most: int | None = None) -> dict:
     return out
 
 
+def load_columns(path: Path, names=("t", "position", "position_d")) -> dict[str, np.ndarray]:
+    """Some columns of a record file, read through a memory map: a long flight's report
+    without the whole record in memory."""
+    table = np.load(path, mmap_mode="r")
+    return {name: np.ascontiguousarray(table[name]) for name in names}
+
+
 def rows_in(path: Path) -> int:
     """The rows a record file holds (its header's count)."""
     with open(path, "rb") as f:

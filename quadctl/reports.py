@@ -11,6 +11,8 @@ fail until the new key has its row here.
 
 from __future__ import annotations
 
+import json
+import math
 from typing import Annotated, Any, Literal, NamedTuple
 
 import msgspec
@@ -133,21 +135,32 @@ def _typed(text: str, key: Key | None):
 
 
 Vec3 = tuple[float, float, float]
-METRICS = {
+NOT_FINITE = "null: not finite (the flight diverged)"
+PAPER_METRICS = {  # the paper's flight's (`report: paper`)
     "settle_time_s": _always(float | None, "settle time (‖p^e‖ < 10 % of initial), s; null: never"),
-    "overshoot_z": _always(float, "overshoot in z, fraction of the initial z error"),
-    "rms_error_m": _always(Vec3 | None, "RMS error after 10 s [x, y, z], m; null: shorter"),
-    "peak_error_m": _always(Vec3 | None, "peak error after 10 s [x, y, z], m; null: shorter"),
-    "peak_motor_speed": _always(float | None, "fastest motor command, rad/s"),
+    "overshoot_z": _always(
+        float | None, "overshoot in z, fraction of the initial z error; null: no initial z error"
+    ),
+    "rms_error_m": _always(
+        Vec3 | None, "RMS error after 10 s [x, y, z], m; null: shorter, or not finite"
+    ),
+    "peak_error_m": _always(
+        Vec3 | None, "peak error after 10 s [x, y, z], m; null: shorter, or not finite"
+    ),
+}
+COMMON_METRICS = {  # every flight's
+    "peak_motor_speed": _always(float | None, f"fastest motor command, rad/s; {NOT_FINITE}"),
     "motor_saturation_s": _always(float, "time with a motor at a limit, s"),
-    "torque_effort_Nms": _always(float, "∫‖τ‖ dt over the flight, N m s"),
+    "torque_effort_Nms": _always(float | None, f"∫‖τ‖ dt over the flight, N m s; {NOT_FINITE}"),
     "wall_time_s": _always(float | None, "wall-clock time of the flight, s"),
     "realtime_factor": _always(float | None, "simulated seconds per wall-clock second"),
 }
+METRICS = {**PAPER_METRICS, **COMMON_METRICS}
 
 
-def _struct(name: str, doc: str, keys: dict[str, Key]) -> type[msgspec.Struct]:
-    """A Struct of `keys`: the always-present required, no other key allowed."""
+def _struct(name: str, doc: str, keys: dict[str, Key], **options) -> type[msgspec.Struct]:
+    """A Struct of `keys`: the always-present required, no other key allowed; `options`:
+    its tag (msgspec's tagged unions)."""
     fields = []
     for key, (type_, description, always) in keys.items():
         if always:
@@ -155,7 +168,50 @@ def _struct(name: str, doc: str, keys: dict[str, Key]) -> type[msgspec.Struct]:
         else:
             fields.append((key, Annotated[type_ | UnsetType, Meta(description=description)], UNSET))
     return msgspec.defstruct(name, fields, kw_only=True, forbid_unknown_fields=True,
-                             namespace={"__doc__": doc})  # fmt: skip
+                             namespace={"__doc__": doc}, **options)  # fmt: skip
+
+
+ErrorStats = _struct("ErrorStats", "The tracking error ‖p^d − p‖ against the reference "
+                     "actually flown.", {
+    "rms_m": _always(float | None, f"RMS, m; {NOT_FINITE}"),
+    "p95_m": _always(float | None, f"95th percentile, m; {NOT_FINITE}"),
+    "peak_m": _always(float | None, f"largest, m; {NOT_FINITE}"),
+})  # fmt: skip
+PointReached = _struct("PointReached", "A point a command flew to (a waypoint, a setpoint's "
+                       "end) and when the vehicle reached it.", {
+    "position": _always(Vec3, "the point, m (ENU)"),
+    "radius_m": _always(float, "reached within this: its acceptance radius, at least 0.05 m"),
+    "t_reference_s": _always(float, "when the reference passes it (a corner's middle), s"),
+    "closest_m": _always(float | None, f"the vehicle's closest approach in the command, m; "
+                         f"{NOT_FINITE}"),
+    "t_reached_s": Key(float, "when the vehicle first came within radius_m, s; absent: never"),
+    "time_to_s": Key(float, "t_reached_s after the command arrived (the start's: after it "
+                     "began), s"),
+})  # fmt: skip
+Segment = _struct("Segment", "One command flown, from its first control step to the next "
+                  "one's.", {
+    "command": _always(str, "the start's trajectory (hover, helix), or the command's kind: "
+                       "setpoint, waypoints, trajectory; a ground station's takeoff, goto, "
+                       "land, hold, returnhome, missionplan, offboard"),
+    "route": _always(str, "where it came from: start, zenoh, mavlink, commander"),
+    "mode": _always(str, "the trajectory it flew (its name)"),
+    "t_start_s": _always(float, "its first control step, s of flight time"),
+    "t_end_s": _always(float, "the next command's first step, or the flight's end, s"),
+    "t_received_s": Key(float, "the flight's time when it arrived (the last control step's), "
+                        "s; absent for the start"),
+    "latency_s": Key(float, "wall-clock time from its arrival to the first control step "
+                     "flying it, s; absent for the start"),
+    "tracking_error_m": Key(ErrorStats, "over its steps; absent: none recorded"),
+    "waypoints": _always(list[PointReached], "the points it flew to, in order"),
+})  # fmt: skip
+FLIGHT = {  # the flight report's (`report: flight`)
+    "tracking_error_m": _always(ErrorStats, "the whole flight's"),
+    "segments": _always(
+        list[Segment], "a command each, in the order flown; the first is the start"
+    ),
+}
+_PAPER = {"tag": "paper", "tag_field": "report"}
+_FLIGHT = {"tag": "flight", "tag_field": "report"}
 
 
 PlantSummary = _struct("PlantSummary", "The plant's summary: its clock and its link.",
@@ -165,29 +221,42 @@ FleetPlantSummary = _struct("FleetPlantSummary", "A fleet plant's summary: its c
 PlantLinkSummary = _struct("PlantLinkSummary", "The plant's link to one vehicle.", PLANT_LINK)
 ControllerSummary = _struct("ControllerSummary", "The controller's summary.", CONTROLLER)
 NO_SUMMARY = "null: the process ended without its summary"
-UpReport = _struct("UpReport", "`quadctl up --json`, one vehicle: its metrics, by the "
-                   "plant's truth, and the two processes' summaries.", {
-    **METRICS,
+SUMMARIES = {
     "plant": _always(PlantSummary | None, f"the plant's summary line, typed; {NO_SUMMARY}"),
     "controller": _always(ControllerSummary, "the controller's summary line, typed"),
-})  # fmt: skip
-FleetVehicle = _struct("FleetVehicle", "One vehicle of a fleet: its metrics by the plant's "
-                       "truth, or `error` when there are none.", {
+}
+PaperReport = _struct("PaperReport", "`quadctl up --json` of the paper's flight (its helix, "
+                      "no command): the paper's metrics by the plant's truth, and the two "
+                      "processes' summaries.", {**METRICS, **SUMMARIES}, **_PAPER)  # fmt: skip
+FlightReport = _struct("FlightReport", "`quadctl up --json` of any other flight (hover, "
+                       "flown by hand, missions, offboard): the tracking error against the "
+                       "reference flown, per command, by the plant's truth, and the two "
+                       "processes' summaries.", {**FLIGHT, **COMMON_METRICS, **SUMMARIES},
+                       **_FLIGHT)  # fmt: skip
+UpReport = PaperReport | FlightReport
+VEHICLE = {
     "name": _always(str, "the vehicle: uav<i>, its zenoh keys quadctl/uav<i>/"),
-    **{key: k._replace(always=False) for key, k in METRICS.items()},
-    "error": Key(str, "why the vehicle has no metrics"),
-    "controller": Key(ControllerSummary, "its controller's summary line, typed"),
+    "controller": _always(ControllerSummary, "its controller's summary line, typed"),
     "plant": _always(PlantLinkSummary | None, f"the plant's summary of its link; {NO_SUMMARY}"),
-})  # fmt: skip
+}
+FleetPaperVehicle = _struct("FleetPaperVehicle", "A vehicle of a fleet flying the paper's "
+                            "flight: its paper's metrics by the plant's truth.",
+                            {**VEHICLE, **METRICS}, **_PAPER)  # fmt: skip
+FleetFlightVehicle = _struct("FleetFlightVehicle", "A vehicle of a fleet flying any other "
+                             "flight: its flight report by the plant's truth.",
+                             {**VEHICLE, **FLIGHT, **COMMON_METRICS}, **_FLIGHT)  # fmt: skip
+FleetLostVehicle = _struct("FleetLostVehicle", "A vehicle of a fleet with no metrics.", {
+    **VEHICLE,
+    "controller": Key(ControllerSummary, "its controller's summary line, typed"),
+    "error": _always(str, "why the vehicle has no metrics"),
+}, tag="none", tag_field="report")  # fmt: skip
 UpFleetReport = _struct("UpFleetReport", "`quadctl up --vehicles N --json`: a row per "
                         "vehicle and the plant's clock.", {
-    "vehicles": _always(list[FleetVehicle], "a row per vehicle, uav1 first"),
+    "vehicles": _always(list[FleetPaperVehicle | FleetFlightVehicle | FleetLostVehicle],
+                        "a row per vehicle, uav1 first"),
     "plant": _always(FleetPlantSummary | None, f"the plant's summary line, typed; {NO_SUMMARY}"),
 })  # fmt: skip
 REPORTS = {"up_report": UpReport, "up_fleet_report": UpFleetReport}
-_METRICS_OR_ERROR = {  # a fleet vehicle has every metric and its controller's summary, or none
-    "oneOf": [{"required": [*METRICS, "controller"]}, {"required": ["error"]}]
-}
 
 
 def json_schemas() -> dict[str, dict[str, Any]]:
@@ -195,11 +264,27 @@ def json_schemas() -> dict[str, dict[str, Any]]:
     out = {}
     for name, struct in REPORTS.items():
         schema = msgspec.json.schema(struct)
-        if "FleetVehicle" in schema["$defs"]:
-            schema["$defs"]["FleetVehicle"].update(_METRICS_OR_ERROR)
         out[name] = {
             "$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": f"quadctl {name}",
             **schema,
         }
     return out
+
+
+def json_text(report: Any) -> str:
+    """`report` as JSON text, which has no NaN: a non-finite number (a diverged flight's)
+    is null, and so is a vector holding one."""
+    return json.dumps(_finite(report), allow_nan=False)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        if any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            return None
+        return [_finite(v) for v in value]
+    return value

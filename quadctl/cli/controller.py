@@ -269,7 +269,7 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
     the metrics on stdout: a block per vehicle, or with --json one vehicle's metrics and
     its summary typed under "controller", several as {"vehicles": [{"name", ...}]}."""
     from quadctl.flight_log import MCAP_FILE
-    from quadctl.reports import CONTROLLER, parse_summary
+    from quadctl.reports import CONTROLLER, json_text, parse_summary
 
     fleet = len(daemons) > 1
     report = []
@@ -291,7 +291,7 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
     if fleet and args.json:
         vehicles = [{"name": n, **(m or {"error": "no metrics"}), "controller": s}
                     for n, _, m, s in report]  # fmt: skip
-        print(json.dumps({"vehicles": vehicles}), flush=True)
+        print(json_text({"vehicles": vehicles}), flush=True)
         return
     for name, daemon, metrics, summary in report:
         if metrics is None:

@@ -4,7 +4,6 @@ error: below the subcommands, so imports run one way (main → subcommands → o
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -179,8 +178,9 @@ def progress_bar(label: str, unit: str, bar_format: str | None = None):
 
 def emit_metrics(metrics: dict, as_json: bool, header: str) -> None:
     from quadctl.metrics import format_metrics
+    from quadctl.reports import json_text
 
-    text = json.dumps(metrics) if as_json else format_metrics(metrics, header)
+    text = json_text(metrics) if as_json else format_metrics(metrics, header)
     try:
         print(text, flush=True)
     except BrokenPipeError:  # the reader (e.g. `up`, interrupted) has gone: nothing to tell

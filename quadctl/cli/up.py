@@ -278,21 +278,31 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
     return plant, controller
 
 
-def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None) -> dict | None:
-    """Metrics of what the vehicle did, once its daemons have stopped: the follower's last
-    blocks (the controller's record with the plant's true states, the run's record.npy;
-    the controller's own stays controller_record.npy) and the metrics of those rows, kept
-    as they streamed; then flight.mcap closed with them. The controller's metrics when the
-    plant wrote no truth."""
+def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None,
+                   trajectory: str) -> dict | None:  # fmt: skip
+    """The report of what the vehicle did, once its daemons have stopped: the follower's
+    last blocks (the controller's record with the plant's true states, the run's
+    record.npy; the controller's own stays controller_record.npy) and the metrics of those
+    rows, kept as they streamed, fitted to the flight (`flight_report.fitting_report`, by
+    the commands the controller flew); then flight.mcap closed with it. From the
+    controller's metrics and record when the plant wrote no truth."""
+    from quadctl.flight_report import fitting_report
+    from quadctl.record import RECORD_FILE, load_columns
+
     follower.finish()
-    if follower.metrics.rows < 2 or controller_metrics is None:
-        follower.close(controller_metrics)
-        return controller_metrics
-    metrics = follower.metrics.result()
-    for key in ("wall_time_s", "realtime_factor"):
-        metrics[key] = controller_metrics.get(key)
-    follower.close(metrics)
-    return metrics
+    if controller_metrics is None:
+        follower.close(None)
+        return None
+    commands = controller_metrics.pop("commands", [])
+    metrics, record = controller_metrics, CONTROLLER_RECORD_FILE
+    if follower.metrics.rows >= 2:
+        metrics, record = follower.metrics.result(), RECORD_FILE
+        for key in ("wall_time_s", "realtime_factor"):
+            metrics[key] = controller_metrics.get(key)
+    path = follower.directory / record
+    report = fitting_report(metrics, commands, trajectory, lambda: load_columns(path))
+    follower.close(report)
+    return report
 
 
 def signing_key(args) -> str | None:
@@ -412,17 +422,18 @@ def _fleet_report(args, out: Path, outputs, plant_summaries, statuses, interrupt
     vehicle."""
     from quadctl.metrics import format_fleet
     from quadctl.offline.report import draw_fleet, draw_report
-    from quadctl.reports import PLANT, PLANT_LINK
+    from quadctl.reports import PLANT, PLANT_LINK, json_text
 
     vehicles = []
     seen_by_vehicle = _seen_by_vehicle(outputs, args.vehicles)
     for i, (seen, follower) in enumerate(zip(seen_by_vehicle, followers, strict=True)):
         name = f"uav{i + 1}"
         summary = seen.pop("controller", None) if seen else None
-        metrics = _truth_metrics(follower, None if seen is None or "error" in seen else seen)
+        flown = None if seen is None or "error" in seen else seen
+        metrics = _truth_metrics(follower, flown, args.trajectory)
         if metrics is not None:
             draw_report(out / name)
-        vehicle = {"name": name, **(metrics or {"error": "no metrics"})}
+        vehicle = {"name": name, **(metrics or {"report": "none", "error": "no metrics"})}
         if summary is not None:
             vehicle["controller"] = summary
         vehicle["plant"] = _plant_summary(plant_summaries, name, PLANT_LINK)
@@ -440,7 +451,7 @@ def _fleet_report(args, out: Path, outputs, plant_summaries, statuses, interrupt
         f"{len(vehicles)} vehicles, scenario {args.scenario}, seed {args.seed} + i, "
         f"{mode}, trajectory {args.trajectory}" + (" — interrupted" if interrupted else "")
     )
-    print(json.dumps(report) if args.json else format_fleet(report, header), flush=True)
+    print(json_text(report) if args.json else format_fleet(report, header), flush=True)
     if interrupted:
         return 130
     ok = all(s == 0 for s in statuses) and all("error" not in v for v in vehicles)
@@ -600,7 +611,7 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     stdout = outputs[0] if outputs else ""
     controller_metrics = json.loads(stdout) if stdout.strip() else None
     summary = controller_metrics.pop("controller", None) if controller_metrics else None
-    metrics = _truth_metrics(flight.followers[0], controller_metrics)
+    metrics = _truth_metrics(flight.followers[0], controller_metrics, args.trajectory)
     if metrics is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1

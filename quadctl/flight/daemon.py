@@ -541,7 +541,8 @@ class ControllerDaemon:
         self._metrics.add(columns_of(block))
 
     def metrics(self) -> dict | None:
-        """SPEC §3 metrics of the flight so far (None before two steps)."""
+        """SPEC §3 metrics of the flight so far (None before two steps), with what was
+        flown under `commands` (the reference manager's `flown`)."""
         self.recorder.flush()
         if self._metrics.rows < 2:
             return None
@@ -550,6 +551,8 @@ class ControllerDaemon:
         span = self.flown
         m["wall_time_s"] = wall
         m["realtime_factor"] = span / wall if wall > 0 else None
+        refs = self.fc.references
+        m["commands"] = list(refs.flown) if refs is not None else []
         return m
 
     def summary(self) -> str:

@@ -3,6 +3,10 @@ the published schemas of `up --json` refusing what the report must not hold."""
 
 from __future__ import annotations
 
+import json
+import math
+
+import pytest
 from jsonschema import Draft202012Validator
 
 from quadctl import reports
@@ -19,7 +23,8 @@ CONTROLLER_LINE = (
     "unknown=0 ignored=5 estimator=auto tlog_frames=2004 clock=timesync"
 )
 METRICS = {
-    "settle_time_s": 0.834, "overshoot_z": 0.005, "rms_error_m": None, "peak_error_m": None,
+    "report": "paper", "settle_time_s": 0.834, "overshoot_z": 0.005, "rms_error_m": None,
+    "peak_error_m": None,
     "peak_motor_speed": 1100.0, "motor_saturation_s": 0.938, "torque_effort_Nms": 0.98,
     "wall_time_s": 4.9, "realtime_factor": 0.41,
 }  # fmt: skip
@@ -58,11 +63,12 @@ def test_a_key_without_a_row_stays_text_and_breaks_the_schema():
 def test_a_fleet_vehicle_has_its_metrics_or_an_error():
     controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
     flown = {"name": "uav1", **METRICS, "controller": controller, "plant": None}
-    lost = {"name": "uav2", "error": "no metrics", "plant": None}
+    lost = {"name": "uav2", "report": "none", "error": "no metrics", "plant": None}
     valid = VALIDATORS["up_fleet_report"].is_valid
     assert valid({"vehicles": [flown, lost], "plant": None})
     assert not valid({"vehicles": [{**flown, "error": "no metrics"}], "plant": None})
     assert not valid({"vehicles": [{"name": "uav3", "plant": None}], "plant": None})
+    assert not valid({"vehicles": [{**lost, "report": "paper"}], "plant": None})
     without_summary = {k: v for k, v in flown.items() if k != "controller"}
     assert not valid({"vehicles": [without_summary], "plant": None})
 
@@ -74,3 +80,80 @@ def test_keys_in_several_tables_have_one_type():
         for name, key in table.items():
             types.setdefault(name, set()).add(key.type)
     assert {name: t for name, t in types.items() if len(t) > 1} == {}
+
+
+SEGMENT = {
+    "command": "waypoints",
+    "route": "zenoh",
+    "mode": "waypoints",
+    "t_start_s": 5.03,
+    "t_end_s": 15.02,
+    "t_received_s": 5.01,
+    "latency_s": 0.024,
+    "tracking_error_m": {"rms_m": 0.01, "p95_m": 0.03, "peak_m": 0.16},
+    "waypoints": [
+        {
+            "position": [2.0, 0.0, 2.0],
+            "radius_m": 0.2,
+            "t_reference_s": 7.1,
+            "closest_m": 0.01,
+            "t_reached_s": 6.9,
+            "time_to_s": 1.89,
+        },
+        {"position": [0.0, 2.0, 2.0], "radius_m": 0.2, "t_reference_s": 14.0, "closest_m": 0.4},
+    ],
+}
+START = {
+    "command": "hover",
+    "route": "start",
+    "mode": "hover",
+    "t_start_s": 0.0,
+    "t_end_s": 5.03,
+    "tracking_error_m": {"rms_m": 0.001, "p95_m": 0.002, "peak_m": 0.003},
+    "waypoints": [],
+}
+FLIGHT = {
+    "report": "flight", "tracking_error_m": {"rms_m": 0.01, "p95_m": 0.03, "peak_m": 0.16},
+    "segments": [START, SEGMENT], "peak_motor_speed": 1100.0, "motor_saturation_s": 0.0,
+    "torque_effort_Nms": 0.98, "wall_time_s": 20.0, "realtime_factor": 1.0,
+}  # fmt: skip
+
+
+def test_a_flight_report_holds_no_metric_of_the_papers_and_the_papers_none_of_its():
+    """One vehicle's report is the paper's metrics or the flight report, by its `report`:
+    the flight report refuses the paper's settle time and overshoot (of an initial offset
+    it has not got), the paper's refuses the segments; the start has no arrival."""
+    controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
+    valid = VALIDATORS["up_report"].is_valid
+    summaries = {"plant": None, "controller": controller}
+    assert valid({**FLIGHT, **summaries}) and valid({**METRICS, **summaries})
+    assert not valid({**FLIGHT, **summaries, "overshoot_z": None})
+    assert not valid({**FLIGHT, **summaries, "settle_time_s": None})
+    assert not valid({**METRICS, **summaries, "segments": []})
+    assert not valid({**FLIGHT, **summaries, "report": "paper"})
+    late_start = {**START, "latency_s": 0.0}
+    assert valid({**FLIGHT, **summaries, "segments": [late_start, SEGMENT]})  # optional
+    unknown = {**SEGMENT, "settle_time_s": 1.0}
+    assert not valid({**FLIGHT, **summaries, "segments": [START, unknown]})
+    fleet = {"name": "uav1", **FLIGHT, "controller": controller, "plant": None}
+    assert VALIDATORS["up_fleet_report"].is_valid({"vehicles": [fleet], "plant": None})
+
+
+def _no_constants(name: str):
+    raise ValueError(f"{name} is not JSON")
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_diverged_flights_json_is_json_with_null_for_what_is_not_finite(bad):
+    """JSON has no NaN: a non-finite number is null, a vector holding one null too, and
+    the report stays valid by its schema."""
+    controller = parse_summary(CONTROLLER_LINE, CONTROLLER)
+    diverged = {**METRICS, "rms_error_m": [bad, bad, 0.1], "peak_error_m": [bad] * 3,
+                "peak_motor_speed": bad, "torque_effort_Nms": bad, "plant": None,
+                "controller": controller}  # fmt: skip
+    text = reports.json_text(diverged)
+    back = json.loads(text, parse_constant=_no_constants)
+    assert back["rms_error_m"] is None and back["peak_error_m"] is None
+    assert back["peak_motor_speed"] is None and back["torque_effort_Nms"] is None
+    assert back["settle_time_s"] == 0.834 and back["controller"] == controller
+    assert VALIDATORS["up_report"].is_valid(back)
