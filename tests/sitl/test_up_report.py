@@ -1,14 +1,18 @@
 """`quadctl up --json` (issue 24), from real lockstep runs: one vehicle and a fleet of two,
 each report judged by its published JSON Schema (docs/schemas/up_report.json,
 up_fleet_report.json) — no key it does not name, every number a number — with each
-vehicle's controller summary beside its metrics."""
+vehicle's controller summary beside its metrics; and the report of a flight flown by hand
+(issue 26), in real time."""
 
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
+import time
 
-from sitl_harness import CLI, report_violations
+import numpy as np
+from sitl_harness import CLI, Client, Daemon, free_tcp_port, report_violations
 
 STEPS = 1000  # 2 s at 500 Hz
 
@@ -36,7 +40,7 @@ def test_the_single_vehicle_json_is_typed_and_as_published(tmp_path):
     beside them, typed: only the estimator's source is a word."""
     report = up_json(tmp_path / "run")
     assert report_violations(report, "up_report") == []
-    assert keys_with_text(report) == {"estimator"}
+    assert keys_with_text(report) == {"report", "estimator"} and report["report"] == "paper"
     assert report["settle_time_s"] < 1.0
     plant, controller = report["plant"], report["controller"]
     assert plant["steps"] == controller["steps"] == STEPS and plant["sim_s"] == 2.0
@@ -50,9 +54,85 @@ def test_the_fleet_json_is_typed_and_as_published(tmp_path):
     clock at the top."""
     report = up_json(tmp_path / "fleet", "--vehicles", "2")
     assert report_violations(report, "up_fleet_report") == []
-    assert keys_with_text(report) == {"name", "estimator"}
+    assert keys_with_text(report) == {"name", "report", "estimator"}
     assert report["plant"]["steps"] == STEPS and report["plant"]["vehicles"] == 2
     for name, vehicle in zip(("uav1", "uav2"), report["vehicles"], strict=True):
-        assert vehicle["name"] == name and vehicle["settle_time_s"] < 1.0
+        assert vehicle["name"] == name and vehicle["report"] == "paper"
+        assert vehicle["settle_time_s"] < 1.0
         assert vehicle["controller"]["steps"] == STEPS and vehicle["controller"]["lost"] == 0
         assert vehicle["plant"]["commands"] >= STEPS
+
+
+WAYPOINTS = ((2.0, 0.0, 2.0), (2.0, 2.0, 3.0), (0.0, 2.0, 2.0))
+
+
+def send(endpoint: str, *command: str) -> None:
+    sent = subprocess.run([*CLI, "send", *command, "--zenoh-endpoint", endpoint, "--timeout",
+                           "5"], capture_output=True, text=True, timeout=30)  # fmt: skip
+    assert sent.returncode == 0, sent.stderr
+
+
+def wait_near(client: Client, point, within: float = 0.1, timeout: float = 15.0) -> None:
+    """Until the vehicle's published position is within `within` of `point`."""
+    deadline = time.monotonic() + timeout
+    while np.linalg.norm(np.array(client.latest_state()["position"]) - point) > within:
+        assert time.monotonic() < deadline, f"not near {point}: {client.latest_state()}"
+        time.sleep(0.05)
+
+
+def fly_by_hand(out) -> dict:
+    """README's "Flying by hand", stopped with Ctrl-C once the vehicle is at the setpoint:
+    its `up --json` report."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    up = Daemon("up", "--trajectory", "hover", "--gcs", "none", "--json", "--zenoh-endpoint",
+                endpoint, "--out", str(out))  # fmt: skip
+    client = None
+    try:
+        up.wait_line(r"plant: controller at", timeout=60)
+        client = Client(endpoint)
+        client.latest_state()  # flying, and published
+        points = [a for p in WAYPOINTS for a in ("--point", *map(str, p))]
+        send(endpoint, "waypoints", *points, "--speed", "1.5")
+        client.wait_status("trajectory_finished", mode="waypoints")
+        wait_near(client, WAYPOINTS[-1])
+        send(endpoint, "setpoint", "0", "0", "1", "--yaw", "7")
+        client.wait_status("trajectory_finished", mode="setpoint")
+        wait_near(client, (0.0, 0.0, 1.0))
+        up.proc.send_signal(signal.SIGINT)
+        status, stdout = up.finish(timeout=60)
+        assert status == 130, up.lines[-20:]
+        return json.loads(stdout)
+    finally:
+        if client is not None:
+            client.close()
+        up.close()
+
+
+def test_a_flight_flown_by_hand_gets_the_flight_report(tmp_path):
+    """Hover, three waypoints, a setpoint turning 7 rad, Ctrl-C: no settle time, no
+    overshoot, no error "after 10 s"; a segment per command with its arrival, latency and
+    tracking error, each point reached, in order, after its command arrived. How well it
+    flew is not judged: on a loaded machine the controller stalls (0.8 s has been seen,
+    the vehicle down to the ground), and the report is to say so."""
+    report = fly_by_hand(tmp_path / "hand")
+    assert report_violations(report, "up_report") == []
+    assert report["report"] == "flight"
+    assert {"settle_time_s", "overshoot_z", "rms_error_m", "peak_error_m"}.isdisjoint(report)
+    assert keys_with_text(report) == {"report", "estimator", "clock", "command", "route", "mode"}
+    start, waypoints, setpoint = report["segments"]
+    assert (start["command"], start["route"]) == ("hover", "start")
+    assert "latency_s" not in start and start["waypoints"] == []
+    for seg, kind in ((waypoints, "waypoints"), (setpoint, "setpoint")):
+        assert (seg["command"], seg["route"]) == (kind, "zenoh")
+        assert seg["t_received_s"] < seg["t_start_s"] < seg["t_received_s"] + 2.0
+        assert 0.0 < seg["latency_s"] < 2.0
+        error = seg["tracking_error_m"]
+        assert 0.0 < error["rms_m"] <= error["peak_m"] and error["p95_m"] <= error["peak_m"]
+        reached = [w["t_reached_s"] for w in seg["waypoints"]]
+        assert reached == sorted(reached)
+        assert seg["t_start_s"] < reached[0] and reached[-1] <= seg["t_end_s"]
+        assert all(w["time_to_s"] > 0 and w["closest_m"] < w["radius_m"] for w in seg["waypoints"])
+    assert [w["position"] for w in waypoints["waypoints"]] == [list(p) for p in WAYPOINTS]
+    assert np.allclose(setpoint["waypoints"][0]["position"], (0.0, 0.0, 1.0))
+    assert waypoints["t_end_s"] == setpoint["t_start_s"]
+    assert report["tracking_error_m"]["peak_m"] >= waypoints["tracking_error_m"]["peak_m"]
