@@ -253,7 +253,7 @@ def format_flight(m: dict, header: str) -> str:
             continue
         table.append(_segment_row(seg))
         points[len(table) - 1] = [_point_line(w, "t_received_s" in seg) for w in seg["waypoints"]]
-    return _table(header, rows) + "\n\n" + _columns(table, points)
+    return _table(header, rows) + "\n\n" + _columns(table, points, right_from=2)
 
 
 def _segment_row(seg: dict) -> tuple[str, ...]:
@@ -278,12 +278,15 @@ def _point_line(w: dict, arrived: bool) -> str:
     return f"  → {where}: {when} ({within})"
 
 
-def _columns(rows: list[tuple[str, ...]], below: dict[int, list[str]] | None = None) -> str:
-    """Rows as aligned columns (text left, numbers right), lines `below[i]` under row i."""
+def _columns(rows: list[tuple[str, ...]], below: dict[int, list[str]] | None = None,
+             right_from: int | None = None) -> str:  # fmt: skip
+    """Rows as aligned columns, the first row their names; lines `below[i]` under row i;
+    the cells from column `right_from` on (numbers) right-aligned."""
     widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    right = len(widths) if right_from is None else right_from
     lines = []
     for i, r in enumerate(rows):
-        cells = [c.ljust(w) if k < 2 or i == 0 else c.rjust(w)
+        cells = [c.ljust(w) if k < right or i == 0 else c.rjust(w)
                  for k, (c, w) in enumerate(zip(r, widths, strict=True))]  # fmt: skip
         lines.append("  ".join(cells).rstrip())
         lines += (below or {}).get(i, [])
@@ -303,7 +306,8 @@ def format_fleet(report: dict, header: str) -> str:
             flight.append(_fleet_flight_row(v))
         else:
             paper.append(_fleet_paper_row(v))
-    tables = [_columns(t) for t in (paper, flight) if len(t) > 1]
+    tables = [_columns(paper)] if len(paper) > 1 else []
+    tables += [_columns(flight, right_from=1)] if len(flight) > 1 else []
     width = max(len(line) for t in tables for line in t.splitlines())
     lines = [header, "-" * max(len(header), width), "\n\n".join(tables)]
     plant = report.get("plant", {})

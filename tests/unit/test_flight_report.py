@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from quadctl.flight_report import fitting_report, flight_report, is_papers
-from quadctl.metrics import flight_metrics, format_metrics
+from quadctl.metrics import flight_metrics, format_fleet, format_metrics
 
 DT = 0.002
 START = {"kind": "hover", "route": "start", "mode": "hover", "t_start": 0.0}
@@ -120,3 +120,23 @@ def test_the_flight_reports_text_has_no_settle_time_nor_percentage():
     assert row.split()[1:5] == ["zenoh", "5.000", "4.980", "20.0"]
     assert any("→ [2.00, 0.00, 0.00]: reached at 6.900 s, 1.920 s after it arrived" in line
                for line in lines)  # fmt: skip
+
+
+def test_a_fleets_table_keeps_the_papers_flights_apart_from_the_others():
+    """A row per vehicle: the paper's columns for the paper's flights, the flight report's
+    (commands, RMS, p95, peak, the largest latency) for the others; no settle time there."""
+    rec = hand_flown()
+    paper = {"name": "uav1", "report": "paper", "settle_time_s": 0.834, "overshoot_z": 0.005,
+             "rms_error_m": [0.001, 0.002, 0.003], "peak_error_m": [0.01, 0.02, 0.03],
+             "motor_saturation_s": 0.9}  # fmt: skip
+    flown = {"name": "uav2", "report": "flight", **flight_report(rec, COMMANDS),
+             "motor_saturation_s": 0.0}  # fmt: skip
+    lost = {"name": "uav3", "report": "none", "error": "no metrics"}
+    text = format_fleet({"vehicles": [paper, flown, lost], "plant": {}}, "3 vehicles")
+    first, second = text.split("\n\n")
+    assert "settle s" in first and "uav1" in first
+    assert first.splitlines()[-1].split() == ["uav3", "no", "metrics"]
+    assert "uav2" not in first and "settle" not in second
+    header, row = second.splitlines()
+    assert header.split()[:2] == ["vehicle", "commands"]
+    assert row.split() == ["uav2", "1", "0.0401", "0.1000", "0.1000", "20.0", "0.000"]
