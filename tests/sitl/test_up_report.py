@@ -12,6 +12,7 @@ import subprocess
 import time
 
 import numpy as np
+import pytest
 from sitl_harness import CLI, Client, Daemon, free_tcp_port, report_violations
 
 STEPS = 1000  # 2 s at 500 Hz
@@ -61,6 +62,20 @@ def test_the_fleet_json_is_typed_and_as_published(tmp_path):
         assert vehicle["settle_time_s"] < 1.0
         assert vehicle["controller"]["steps"] == STEPS and vehicle["controller"]["lost"] == 0
         assert vehicle["plant"]["commands"] >= STEPS
+
+
+def test_a_hovering_fleets_json_has_a_flight_report_per_vehicle(tmp_path):
+    """Two vehicles hovering (no command): each one's flight report, typed as published,
+    its one segment the start; no settle time, no overshoot of a zero offset."""
+    report = up_json(tmp_path / "fleet", "--vehicles", "2", "--trajectory", "hover")
+    assert report_violations(report, "up_fleet_report") == []
+    for vehicle in report["vehicles"]:
+        assert vehicle["report"] == "flight" and "overshoot_z" not in vehicle
+        (start,) = vehicle["segments"]
+        assert (start["command"], start["route"], start["waypoints"]) == ("hover", "start", [])
+        assert start["t_start_s"] == 0.0 and start["t_end_s"] == pytest.approx(2.0 - 0.002)
+        assert vehicle["tracking_error_m"] == start["tracking_error_m"]
+        assert vehicle["tracking_error_m"]["peak_m"] < 0.01
 
 
 WAYPOINTS = ((2.0, 0.0, 2.0), (2.0, 2.0, 3.0), (0.0, 2.0, 2.0))
