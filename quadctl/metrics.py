@@ -240,7 +240,8 @@ SEGMENTS_SHOWN = 20  # a flight of more commands shows its first and last half o
 def format_flight(m: dict, header: str) -> str:
     """The flight report: the tracking error of the whole flight and the rows every flight
     has, then a row per command flown, the points it flew to under it."""
-    rows = [("tracking error ‖p^d − p‖", _stats(m["tracking_error_m"])), *_common_rows(m)]
+    rows = [("tracking error ‖p^d − p‖, whole flight", _stats(m["tracking_error_m"]))]
+    rows += _common_rows(m)
     segs = m["segments"]
     half = SEGMENTS_SHOWN // 2
     shown = segs if len(segs) <= SEGMENTS_SHOWN else [*segs[:half], None, *segs[-half:]]
