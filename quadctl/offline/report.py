@@ -9,7 +9,7 @@ import numpy as np
 
 from quadctl.record import load
 
-PLOT_POINTS = 30_000  # a record is drawn from at most this many of its steps
+PLOT_POINTS = 10_000  # a record is drawn from at most this many of its steps (every k-th)
 STACKED = {"left": 0.11, "right": 0.98, "bottom": 0.07, "top": 0.95, "hspace": 0.12}
 SCENE = {"left": 0.0, "right": 1.0, "bottom": 0.02, "top": 0.95}  # a 3-D plot's margins
 AXES = ("x", "y", "z")
