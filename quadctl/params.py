@@ -138,6 +138,8 @@ class Gains:
     disturbance_feedforward: float = field(
         default=0.0, metadata=_check(lambda x: 0 <= x <= 1, "must be in [0, 1]")
     )
+    # Beyond the paper: η^d rate-limited (rad/s) into the command filter (0: no limit).
+    filter_rate_limit: float = field(default=0.0, metadata=_check(_non_negative, "must be >= 0"))
 
 
 def _coerce(value: Any, annotation: str, key: str, where: str) -> Any:

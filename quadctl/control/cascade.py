@@ -63,6 +63,7 @@ from quadctl.control.command_filter import (
     FILTER_PARAMS_SIZE,
     FILTER_STATE_SIZE,
     FP_BANDWIDTH,
+    FP_RATE_LIMIT,
     CommandFilter,
     filter_reset,
     filter_step,
@@ -142,6 +143,7 @@ def cascade_params(vehicle: VehicleParams, gains: Gains, observe: bool = True) -
     G = np.zeros(CASCADE_PARAMS_SIZE)
     G[CP_ISMC:CP_FILTER] = ismc_params(vehicle, gains)
     G[CP_FILTER + FP_BANDWIDTH] = gains.filter_bandwidth
+    G[CP_FILTER + FP_RATE_LIMIT] = gains.filter_rate_limit
     G[CP_BSMC:CP_MIXER] = bsmc_params(vehicle, gains)
     G[CP_MIXER:CP_PERIOD] = mixer_params(vehicle)
     G[CP_PERIOD] = period = 1.0 / gains.control_rate
@@ -271,7 +273,7 @@ class CascadedController(FramedLaw):
         self.position = PositionController(vehicle, gains, S[CS_ISMC:CS_FILTER],
                                            G[CP_ISMC:CP_FILTER])  # fmt: skip
         self.filter = CommandFilter(gains.filter_bandwidth, S[CS_FILTER:CS_BSMC],
-                                    G[CP_FILTER:CP_BSMC])  # fmt: skip
+                                    G[CP_FILTER:CP_BSMC], gains.filter_rate_limit)  # fmt: skip
         self.attitude = AttitudeController(vehicle, gains, S[CS_BSMC:CS_OMEGA],
                                            G[CP_BSMC:CP_MIXER])  # fmt: skip
         self.mixer = Mixer(vehicle, G[CP_MIXER:CP_PERIOD])
@@ -303,7 +305,7 @@ class CascadedController(FramedLaw):
         ismc_retune(f.state_vec, f.ref_vec, position.S, position.P,
                     ismc_params(self.vehicle, gains))  # fmt: skip
         position._use(gains)
-        self.filter.set_bandwidth(gains.filter_bandwidth)
+        self.filter.set_bandwidth(gains.filter_bandwidth, gains.filter_rate_limit)
         self.attitude.gains = gains
         self.gains = gains
 
