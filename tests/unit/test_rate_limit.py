@@ -50,3 +50,25 @@ def test_the_flown_attitude_demand_turns_no_faster_than_the_limit():
     free = fly_offline(vehicle, replace(gains, filter_rate_limit=0.0), RunSettings(3, 0))
     rates = np.abs(np.diff(free.recorder.arrays()["attitude_d"], axis=0)) / dt
     assert np.max(rates) > 5.0
+
+
+def test_the_shipped_robust_set_holds_a_vehicle_that_diverged_without_the_limit(tmp_path):
+    """Run 511 of campaigns/compare.toml (0.467 kg, a 10 ms motor lag, scenario III): the
+    attitude demand swings through the braking point at 0.8–1.0 s; without the limit the
+    motors saturate, the attitude loop is lost and the vehicle diverges; with it, it passes."""
+    from quadctl.campaign.runner import fly_run
+
+    campaigns = Path(__file__).parents[2] / "campaigns"
+    robust = (campaigns / "gains_robust.toml").read_text()
+    assert "filter_rate_limit = 8.0" in robust
+    (tmp_path / "robust.toml").write_text(robust)
+    (tmp_path / "unlimited.toml").write_text(robust.replace("filter_rate_limit = 8.0", ""))
+    spec = (campaigns / "compare.toml").read_text()
+    start = spec.index("gains = [")
+    end = spec.index("]", start) + 1
+    spec = spec[:start] + 'gains = ["robust.toml", "unlimited.toml"]' + spec[end:]
+    (tmp_path / "spec.toml").write_text(spec)
+    held = fly_run(str(tmp_path / "spec.toml"), "robust.toml", 511)
+    lost = fly_run(str(tmp_path / "spec.toml"), "unlimited.toml", 511)
+    assert (held["diverged"], held["passed"]) == ("false", "true")
+    assert lost["diverged"] == "true"
