@@ -2,7 +2,7 @@
 one core, on all local cores and on a local Ray instance.
 
     python bench/bench_campaign.py [--runs 1000] [--ray-runs 400] [--no-ray] [--blocks]
-    python bench/bench_campaign.py --batches [--batch-seconds 2]   # and crazyflow's
+    python bench/bench_campaign.py --batches [--batch-seconds 10]   # and crazyflow's
 
 1. One 30 s scenario III run in this process (fly_offline, tuned gains): its real-time
    factor, median of 3.
@@ -10,10 +10,11 @@ one core, on all local cores and on a local Ray instance.
    dispersions (a 10 ms motor lag) in blocks of 1, 4, 16, 64 and 256 runs: runs/s and
    vehicle-steps/s per block size (how `quadctl.campaign.batch.BLOCK` was picked).
    `--batches`: the same engine at batches of 1, 64, 1,000 and 10,000 runs a kernel call
-   (runs of `--batch-seconds`, so that 10,000 fit in a minute), and, when the `bench`
-   extra is installed (`pip install -e '.[bench]'`), crazyflow's own `Sim` stepped at the
-   same numbers of worlds (its state controller, RK4, 500 Hz, JAX on the CPU; its first
-   call, the compilation, left out), both in vehicle-steps/s. Only this, then exit.
+   (runs of `--batch-seconds`, 10 by default: 10,000 of them in about two minutes), and,
+   when the `bench` extra is installed (`pip install -e '.[bench]'`), crazyflow's own `Sim`
+   stepped at the same numbers of worlds (its state controller, RK4, 500 Hz, JAX on the
+   CPU; its first two calls, which compile, left out), both in vehicle-steps/s. Only
+   this, then exit.
 3. `quadctl campaign` of `--runs` 30 s scenario III runs under those dispersions (one gain
    set), on the local pool over all cores: wall time (start-up, summary and plots
    included, as a user sees it), runs/s, vehicle-steps/s, the aggregate real-time factor.
@@ -25,6 +26,7 @@ one core, on all local cores and on a local Ray instance.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -32,6 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
+os.environ.setdefault("SCIPY_ARRAY_API", "1")  # crazyflow's requirement, before scipy loads
 from quadctl.offline.simulate import RunSettings, fly_offline
 from quadctl.params import load_gains, load_vehicle
 
@@ -113,7 +116,7 @@ def batches(seconds: float) -> None:
 
 def crazyflow_rate(worlds: int, steps: int) -> float:
     """Vehicle-steps/s of crazyflow's Sim (state control, RK4, 500 Hz) over `steps` steps
-    of `worlds` worlds, after one step that compiles it."""
+    of `worlds` worlds, after two calls of the same steps, which compile it."""
     import numpy as np
     from crazyflow.control import Control
     from crazyflow.sim import Sim
@@ -122,10 +125,12 @@ def crazyflow_rate(worlds: int, steps: int) -> float:
     sim = Sim(n_worlds=worlds, control=Control.state, integrator=Integrator.rk4, freq=500,
               device="cpu")  # fmt: skip
     sim.reset()
-    cmd = np.zeros((sim.n_worlds, sim.n_drones, 13))
+    cmd = np.zeros(sim.data.controls.state.staged_cmd.shape)  # [x, y, z, ...] per drone
     cmd[..., 2] = 1.0  # hover at 1 m
     sim.state_control(cmd)
-    sim.step(1)  # compiles
+    for _ in range(2):  # the first call compiles, the second once more (measured here)
+        sim.step(steps)
+        np.asarray(sim.data.states.pos)
     start = time.perf_counter()
     sim.step(steps)
     np.asarray(sim.data.states.pos)  # wait for JAX's asynchronous dispatch to finish
@@ -148,9 +153,9 @@ def main() -> None:
     parser.add_argument(
         "--batch-seconds",
         type=float,
-        default=2.0,
+        default=10.0,
         metavar="S",
-        help="the simulated length of a run with --batches (default 2)",
+        help="the simulated length of a run with --batches (default 10)",
     )
     args = parser.parse_args()
     if args.batches:
