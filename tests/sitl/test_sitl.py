@@ -28,6 +28,7 @@ from sitl_harness import (
     free_udp_port,
     start_controller,
     start_plant,
+    wait_gone,
 )
 
 from bridge import mavlink as wire
@@ -531,7 +532,9 @@ def test_up_stops_everything_on_ctrl_c(tmp_path):
     try:
         up.wait_line(r"controller: t = ", timeout=20)  # flying
         children = _children(up.proc.pid)
-        assert len(children) == 2  # the plant and the controller
+        roles = [Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[3:4] for pid in children]
+        # the plant and the controller; the rest are the plotting workers and their tracker
+        assert roles.count([b"plant"]) == 1 and roles.count([b"controller"]) == 1, roles
         took = up.stop(signal.SIGINT)
         status, stdout = up.finish()
     finally:
@@ -539,7 +542,7 @@ def test_up_stops_everything_on_ctrl_c(tmp_path):
     assert took < 15.0  # stopped, the metrics computed and the plots drawn (≈ 5 s here)
     assert status == 130
     assert "interrupted" in stdout  # the metrics of the flight so far
-    assert not any(Path(f"/proc/{pid}").exists() for pid in children)
+    assert not wait_gone(set(children), 5.0)  # the workers end as up does, not before
     assert (out / "record.npy").is_file()
 
 
