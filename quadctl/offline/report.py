@@ -36,9 +36,6 @@ def figure(**options):
     return Figure(**options)
 
 
-FIGURES = ("path3d", "position", "attitude", "inputs", "sliding")  # a flight's, in order
-
-
 def draw_report(directory: Path | str) -> list[Path]:
     """Write path3d.png, position.png, attitude.png, inputs.png (and sliding.png, with the
     sliding-mode internals) next to the record (a long flight's drawn from every k-th
@@ -53,8 +50,12 @@ def draw_figure(rec: dict, directory: Path | str, name: str) -> Path | None:
     sliding-mode internals in the record to draw)."""
     if name == "sliding" and not ("surface" in rec and np.any(rec["surface"])):
         return None
-    path = Path(directory) / f"{name}.png"
-    return save_figure(_DRAW[name](rec, _title(rec)), path, SCENE if name == "path3d" else STACKED)
+    return _render(rec, name, Path(directory) / f"{name}.png", _title(rec))
+
+
+def _render(rec: dict, name: str, target, title: str):
+    """Figure `name` of `rec` laid out and written to `target` (a path or a file)."""
+    return save_figure(_DRAW[name](rec, title), target, SCENE if name == "path3d" else STACKED)
 
 
 def _path3d(rec: dict, title: str):
@@ -159,12 +160,13 @@ def _sliding(rec: dict, title: str):
 
 _DRAW = {"path3d": _path3d, "position": _position, "attitude": _attitude,
          "inputs": _inputs, "sliding": _sliding}  # fmt: skip
+FIGURES = tuple(_DRAW)  # a flight's, in order
 
 
-def save_figure(fig, path: Path, margins: dict | None = None) -> Path:
+def save_figure(fig, path, margins: dict | None = None):
     """Lay out (with fixed `margins`, as `subplots_adjust` takes them, else tightly: a
     flight's figures are laid out alike and a tight layout would cost a draw more), write
-    (110 dpi, a fast PNG compression) a figure."""
+    (110 dpi, a fast PNG compression) a figure to `path` (or a file), returned."""
     if margins is None:
         fig.tight_layout()
     else:
@@ -182,7 +184,7 @@ def draw_fleet(directory: Path | str, names: list[str]) -> Path:
     drawn = 0
     for name in names:
         try:
-            rec = load(directory / name, at_most=PLOT_POINTS)
+            rec = _record(str(directory / name))  # a worker has it if it drew that vehicle
         except (OSError, KeyError, ValueError):
             continue  # a vehicle that wrote no record
         drawn += 1
@@ -225,9 +227,7 @@ def _warm_up() -> None:
                    "disturbance_inner"):  # fmt: skip
         rec[column] = rec[f"{column}_d"] = wave
     for name in FIGURES:
-        fig = _DRAW[name](rec, "")
-        fig.subplots_adjust(**(SCENE if name == "path3d" else STACKED))
-        fig.savefig(io.BytesIO(), dpi=110, pil_kwargs={"compress_level": 1})
+        _render(rec, name, io.BytesIO(), "")
 
 
 def draw_one(directory: Path | str, name: str) -> Path | None:
