@@ -38,7 +38,6 @@ time, flight events (a mission item reached) and notices (STATUSTEXT) as they ha
 
 from __future__ import annotations
 
-import collections
 import selectors
 import signal
 import time
@@ -58,7 +57,7 @@ from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor
 from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.gcs import GcsServer, ParameterStore
 from quadctl.flight.intake import Kind, PlantIntake, Verdict
-from quadctl.flight.link_clock import LinkClock, LinkHealth
+from quadctl.flight.link_clock import LinkClock, LinkHealth, RecentSamples
 from quadctl.flight.outbox import Outbox
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
@@ -152,7 +151,7 @@ class ControllerDaemon:
         self.steps = 0
         self.failsafes = 0
         self.beyond_horizon = 0  # real-time ticks with a state too old to predict from
-        self.horizons: collections.deque[float] = collections.deque(maxlen=30_000)
+        self.horizons = RecentSamples(30_000)  # a minute at 500 Hz
         self.last_state_wall = 0.0  # wall time of the last state flown or answered again
         self._last_state = 0.0  # wall time of the last valid state, repeats included
         self._last_frame = b""  # the last command sent (a repeated state gets it again)
@@ -572,7 +571,7 @@ class ControllerDaemon:
         if self.realtime:
             fields["beyond_horizon"] = self.beyond_horizon
             if self.horizons:
-                p50, p99 = np.percentile(np.array(self.horizons) * 1e3, [50, 99])
+                p50, p99 = np.percentile(self.horizons.last() * 1e3, [50, 99])
                 fields["horizon_p50_ms"] = f"{p50:.2f}"
                 fields["horizon_p99_ms"] = f"{p99:.2f}"
             if self.clock.ready:

@@ -26,6 +26,8 @@ import collections
 import math
 import statistics
 
+import numpy as np
+
 MIN_ARRIVALS = 5  # advancing states before the clock is trusted
 ARRIVAL_PHASE = 0.5  # aim commands at this fraction of the plant's period
 _WINDOW_S = 1.0  # the arrival minimum looks back this far
@@ -209,6 +211,28 @@ _SEEN = 4096  # periods whose stamps are remembered, to tell duplicates from lat
 _AGES = 30_000  # ages kept for the summary's percentiles (a minute at 500 Hz)
 
 
+class RecentSamples:
+    """The last `size` values added, in a ring allocated and written through at creation:
+    a long flight's memory does not grow while it fills (issue 20)."""
+
+    def __init__(self, size: int) -> None:
+        self._ring = np.full(size, np.nan)  # every page written now: resident from the start
+        self._added = 0
+
+    def append(self, value: float) -> None:
+        self._ring[self._added % len(self._ring)] = value
+        self._added += 1
+
+    def __len__(self) -> int:
+        return min(self._added, len(self._ring))
+
+    def last(self, n: int | None = None) -> np.ndarray:
+        """The newest `n` (all kept, without), oldest first."""
+        n = len(self) if n is None else min(n, len(self))
+        end = self._added % len(self._ring)
+        return np.roll(self._ring, -end)[len(self._ring) - n :] if n else self._ring[:0]
+
+
 class LinkHealth:
     """What arrived and how old it was: the link quality shown in the summary, the zenoh
     state and the GCS telemetry. `on_state` classifies each valid state by its stamp."""
@@ -221,7 +245,7 @@ class LinkHealth:
         self.lost = 0  # stamps skipped over by the newest and not (yet) arrived
         self._newest_us: int | None = None
         self._seen = [-1] * _SEEN
-        self._ages: collections.deque[float] = collections.deque(maxlen=_AGES)
+        self._ages = RecentSamples(_AGES)
         # (wall, received, duplicates, reordered, lost) every _BUCKET_S, the last second
         self._marks: collections.deque[tuple[float, int, int, int, int]] = collections.deque(
             maxlen=round(_HEALTH_WINDOW_S / _BUCKET_S) + 1
@@ -289,10 +313,7 @@ class LinkHealth:
             "duplicates": self.duplicates - d0,
         }
         if self._ages:
-            ages = self._ages
-            out.update(
-                _age_percentiles([ages[i] for i in range(max(0, len(ages) - 500), len(ages))])
-            )
+            out.update(_age_percentiles(self._ages.last(500)))
         return out
 
     def totals(self) -> dict:
@@ -306,14 +327,14 @@ class LinkHealth:
             "duplicates": self.duplicates,
         }
         if self._ages:
-            out.update(_age_percentiles(list(self._ages)))
+            out.update(_age_percentiles(self._ages.last()))
         return out
 
 
-def _age_percentiles(ages: list[float]) -> dict:
-    ordered = sorted(ages)
+def _age_percentiles(ages: np.ndarray) -> dict:
+    ordered = np.sort(ages)
     n = len(ordered)
     return {
-        "age_p50_ms": round(ordered[n // 2] * 1e3, 2),
-        "age_p99_ms": round(ordered[min(n - 1, int(0.99 * n))] * 1e3, 2),
+        "age_p50_ms": round(float(ordered[n // 2]) * 1e3, 2),
+        "age_p99_ms": round(float(ordered[min(n - 1, int(0.99 * n))]) * 1e3, 2),
     }

@@ -23,7 +23,13 @@ from quadctl.flight.estimator import (
     StateEstimator,
     accelerometer_acceleration,
 )
-from quadctl.flight.link_clock import ARRIVAL_PHASE, LinkClock, LinkHealth, SpeedMeter
+from quadctl.flight.link_clock import (
+    ARRIVAL_PHASE,
+    LinkClock,
+    LinkHealth,
+    RecentSamples,
+    SpeedMeter,
+)
 from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.model.dynamics import Quadrotor
 from quadctl.state import VehicleState, elapsed
@@ -193,6 +199,21 @@ def test_link_health_tells_loss_reordering_and_duplicates():
 
 
 # --- prediction ----------------------------------------------------------------------------
+
+
+def test_recent_samples_keep_the_newest_in_order_in_memory_allocated_at_once():
+    recent = RecentSamples(5)
+    assert len(recent) == 0 and recent.last().size == 0
+    ring = recent._ring
+    for value in range(1, 4):
+        recent.append(value)
+    assert recent.last().tolist() == [1, 2, 3] and recent.last(2).tolist() == [2, 3]
+    for value in range(4, 13):
+        recent.append(value)
+    assert len(recent) == 5
+    assert recent.last().tolist() == [8, 9, 10, 11, 12]
+    assert recent.last(3).tolist() == [10, 11, 12] and recent.last(50).size == 5
+    assert recent._ring is ring  # the same memory all along
 
 
 def test_command_history_gives_the_command_in_force():
