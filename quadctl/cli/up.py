@@ -283,16 +283,15 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
 
 def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None,
                    trajectory: str) -> dict | None:  # fmt: skip
-    """The report of what the vehicle did, once its daemons have stopped: the follower's
-    last blocks (the controller's record with the plant's true states, the run's
-    record.npy; the controller's own stays controller_record.npy) and the metrics of those
+    """The report of what the vehicle did, once its daemons have stopped and `follower`
+    has finished (the controller's record with the plant's true states, the run's
+    record.npy; the controller's own stays controller_record.npy): the metrics of those
     rows, kept as they streamed, fitted to the flight (`flight_report.fitting_report`, by
     the commands the controller flew); then flight.mcap closed with it. From the
     controller's metrics and record when the plant wrote no truth."""
     from quadctl.flight_report import fitting_report
     from quadctl.record import RECORD_FILE, load_columns
 
-    follower.finish()
     if controller_metrics is None:
         follower.close(None)
         return None
@@ -425,21 +424,26 @@ def _fleet_report(args, out: Path, outputs, flight: _Flight, statuses, interrupt
     from quadctl.metrics import format_fleet
     from quadctl.reports import PLANT, PLANT_LINK, json_text
 
-    vehicles = []
     seen_by_vehicle = _seen_by_vehicle(outputs, args.vehicles)
-    for i, (seen, follower) in enumerate(zip(seen_by_vehicle, flight.followers, strict=True)):
-        name = f"uav{i + 1}"
-        summary = seen.pop("controller", None) if seen else None
-        seen_ok = None if seen is None or "error" in seen else seen
-        metrics = _truth_metrics(follower, seen_ok, args.trajectory)
+    names = [f"uav{i + 1}" for i in range(args.vehicles)]
+    summaries = [seen.pop("controller", None) if seen else None for seen in seen_by_vehicle]
+    seen_ok = [None if s is None or "error" in s else s for s in seen_by_vehicle]
+    for follower in flight.followers:
+        follower.finish()
+    flown = [out / name for name, seen in zip(names, seen_ok, strict=True) if seen is not None]
+    drawing = flight.draw(flown, fleet=(out, names))  # while the reports are written
+    vehicles = []
+    for name, seen, summary, follower in zip(names, seen_ok, summaries, flight.followers,
+                                             strict=True):  # fmt: skip
+        metrics = _truth_metrics(follower, seen, args.trajectory)
         vehicle = {"name": name, **(metrics or {"report": "none", "error": "no metrics"})}
         if summary is not None:
             vehicle["controller"] = summary
         vehicle["plant"] = _plant_summary(flight.plant_summaries, name, PLANT_LINK)
         vehicles.append(vehicle)
     plant = _plant_summary(flight.plant_summaries, None, PLANT)
-    flown = [out / v["name"] for v in vehicles if "error" not in v]
-    _, fleet_plot = flight.draw(flown, fleet=(out, [v["name"] for v in vehicles]))
+    _, fleet_plot = drawing.result()
+    flight.plotter.close()  # the workers end while the report is printed
     print(
         f"up: records (true states from the plant), tlogs and plots per vehicle under {out}, "
         f"the fleet in {fleet_plot}",
@@ -482,13 +486,11 @@ class _Flight:
         self.plotter: Plotter | None = None  # started with the flight: a stop only draws
 
     def draw(self, directories: list[Path], fleet: tuple[Path, list[str]] | None = None):
-        """The figures of each directory's record (and the fleet's), by the plotter."""
+        """Start drawing the figures of each directory's record (and the fleet's) on the
+        plotter: a `Drawing`, whose `result()` waits for them."""
         if self.plotter is None:
             self.start_plotter()
-        try:
-            return self.plotter.draw(directories, fleet)
-        finally:
-            self.plotter.close()  # the workers end while the report is printed
+        return self.plotter.draw(directories, fleet)
 
     def start_plotter(self) -> None:
         from quadctl.offline.plotter import Plotter
@@ -630,11 +632,14 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     stdout = outputs[0] if outputs else ""
     controller_metrics = json.loads(stdout) if stdout.strip() else None
     summary = controller_metrics.pop("controller", None) if controller_metrics else None
+    flight.followers[0].finish()
+    drawing = flight.draw([out]) if controller_metrics is not None else None
     metrics = _truth_metrics(flight.followers[0], controller_metrics, args.trajectory)
-    if metrics is None:
+    if metrics is None or drawing is None:
         print(f"up: no metrics (exit statuses {statuses})", file=sys.stderr)
         return 130 if interrupted else 1
-    (plots,), _ = flight.draw([out])
+    (plots,), _ = drawing.result()  # drawn while the report was written
+    flight.plotter.close()  # the workers end while the report is printed
     print(
         f"up: record (true states from the plant), {TLOG_FILE}, flight.mcap and {len(plots)} "
         f"plots written to {out}",

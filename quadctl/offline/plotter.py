@@ -26,16 +26,15 @@ class Plotter:
             self._pool.submit(int)
 
     def draw(self, directories: list[Path], fleet: tuple[Path, list[str]] | None = None):
-        """Each directory's figures (as `draw_report` draws them), a list per directory,
-        and with `fleet` (a directory, the vehicles' names) that fleet's fleet.png (None
-        without); drawn here, in this process, if the workers have died."""
+        """Start drawing each directory's figures (as `draw_report` draws them) and with
+        `fleet` (a directory, the vehicles' names) that fleet's fleet.png: a `Drawing`,
+        whose `result()` waits for them while the caller writes its reports."""
         try:
             jobs = [[self._pool.submit(draw_one, d, n) for n in FIGURES] for d in directories]
             fleet_job = self._pool.submit(draw_fleet, *fleet) if fleet else None
-            drawn = [[path for job in row if (path := job.result()) is not None] for row in jobs]
-            return drawn, fleet_job.result() if fleet_job else None
         except BrokenProcessPool:
-            return [draw_report(d) for d in directories], draw_fleet(*fleet) if fleet else None
+            jobs, fleet_job = None, None
+        return Drawing(jobs, fleet_job, directories, fleet)
 
     def close(self, at_once: bool = False) -> None:
         """No more figures: the workers end, after the figure each is drawing (`at_once`:
@@ -44,3 +43,23 @@ class Plotter:
         if at_once:
             for worker in multiprocessing.active_children():
                 worker.kill()
+
+
+class Drawing:
+    """Figures on their way: `result()` gives the figures drawn, a list per directory, and
+    the fleet's fleet.png (None without); drawn in this process if the workers died."""
+
+    def __init__(self, jobs, fleet_job, directories: list[Path], fleet) -> None:
+        self._jobs, self._fleet_job = jobs, fleet_job
+        self._directories, self._fleet = directories, fleet
+
+    def result(self) -> tuple[list[list[Path]], Path | None]:
+        try:
+            if self._jobs is not None:
+                drawn = [[p for job in row if (p := job.result()) is not None]
+                         for row in self._jobs]  # fmt: skip
+                return drawn, self._fleet_job.result() if self._fleet_job else None
+        except BrokenProcessPool:
+            pass
+        fleet = draw_fleet(*self._fleet) if self._fleet else None
+        return [draw_report(d) for d in self._directories], fleet
