@@ -297,7 +297,7 @@ class ReferenceManager:
         self._next_waypoint = 0
         self._finished = False
         self._closed = False
-        self._switching: _Plan | None = None  # the plan switched in, not yet flying
+        self._switching: list[_Plan] = []  # plans switched in, not yet flying, in order
         self._answers: queue.SimpleQueue = queue.SimpleQueue()
         self._notifier = threading.Thread(target=self._notify_loop, name="answers", daemon=True)
         self._notifier.start()
@@ -369,9 +369,8 @@ class ReferenceManager:
         active = self.active
         if isinstance(active, Chain) and t >= active.t_switch:
             active = self.active = active.second
-            if self._switching is not None:
-                self._log_flown(self._switching)
-                self._switching = None
+        while self._switching and t >= self._switching[0].t_switch:  # as Chain.sample
+            self._log_flown(self._switching.pop(0))  # a plan that flew, however briefly
         ref = active.sample(t)
         self._watch(active, t)
         return ref
@@ -431,7 +430,9 @@ class ReferenceManager:
         request = ready.request
         if t <= ready.t_switch + half:
             self.active = Chain(self.active, ready.trajectory, ready.t_switch)
-            self._switching = ready
+            # a plan switching in no later than one waiting replaces it: that one never flies
+            self._switching = [p for p in self._switching if p.t_switch < ready.t_switch]
+            self._switching.append(ready)
             self.events.append(
                 {
                     "event": Event.ACCEPTED,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -204,6 +205,36 @@ def test_real_time_mode_switches_at_a_planned_future_time():
         assert t_switch > 10 * DT  # planned ahead, with a margin
         ref = m.active.sample(t_switch)
         assert ref.position == pytest.approx(Helix().sample(t_switch).position, abs=1e-12)
+    finally:
+        m.close()
+
+
+def test_a_command_that_flew_briefly_before_the_next_is_logged_too():
+    """Issue 26: a setpoint accepted, then, before its switch time had come, waypoints that
+    take over later (their planning margin is longer): both flew, both are logged, in
+    order."""
+    m = ReferenceManager(Hover((0.0, 0.0, 1.0)), LIMITS, FlightVolume(), DT, lockstep=False)
+    try:
+        fly(m, 0.0, 500)
+        done = Outcome()
+        m.submit("setpoint", SetpointCommand((0.0, 0.0, 2.0)), done, route="mavlink")
+        t_next = 500 * DT
+        while not done.event.wait(0.05):  # a step at a time: none once the setpoint is taken
+            m.sample(t_next)
+            t_next += DT
+        assert done.result == (True, None)
+        done = Outcome()
+        points = tuple(Waypoint((0.1 * k, 0.0, 1.0)) for k in range(1, 21))
+        m.submit("waypoints", WaypointsCommand(points, 1.0), done)
+        time.sleep(0.2)  # planned meanwhile: the next step takes it
+        m.sample(t_next)
+        assert done.event.wait(2.0) and done.result == (True, None)
+        fly(m, t_next + DT, 500)
+        t_setpoint, t_waypoints = (e["t"] for e in m.events if e["event"] == "accepted")
+        assert t_next < t_setpoint < t_waypoints  # the setpoint flew between the two
+        kinds = [entry["kind"] for entry in m.flown]
+        assert kinds == ["hover", "setpoint", "waypoints"]
+        assert [m.flown[1]["t_start"], m.flown[2]["t_start"]] == [t_setpoint, t_waypoints]
     finally:
         m.close()
 
