@@ -43,9 +43,12 @@ def error_stats(norms: np.ndarray) -> dict | None:
     return dict(zip(("rms_m", "p95_m", "peak_m"), map(_finite, values), strict=True))
 
 
-def flight_report(rec: dict[str, np.ndarray], commands: list[dict]) -> dict:
+def flight_report(rec: dict[str, np.ndarray] | None, commands: list[dict]) -> dict:
     """The tracking error ‖p^d − p‖ of the whole flight (`tracking_error_m`) and a
-    segment per command flown (`segments`), from a record's t, position, position_d."""
+    segment per command flown (`segments`), from a record's t, position, position_d
+    (without a record: the commands alone, no error, no point reached)."""
+    if rec is None:
+        rec = {"t": np.zeros(0), "position": np.zeros((0, 3)), "position_d": np.zeros((0, 3))}
     norms = np.linalg.norm(rec["position_d"] - rec["position"], axis=1)
     return {
         "tracking_error_m": error_stats(norms),
@@ -60,7 +63,7 @@ def segments(t: np.ndarray, position: np.ndarray, norms: np.ndarray, commands: l
     out = []
     for k, c in enumerate(commands):
         last = k + 1 == len(commands)
-        t_end = float(t[-1]) if last else commands[k + 1]["t_start"]
+        t_end = (float(t[-1]) if len(t) else c["t_start"]) if last else commands[k + 1]["t_start"]
         i0 = int(np.searchsorted(t, c["t_start"] - _HALF_US))
         i1 = len(t) if last else int(np.searchsorted(t, t_end - _HALF_US))
         seg = {"command": c["kind"], "route": c["route"], "mode": c["mode"],

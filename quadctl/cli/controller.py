@@ -278,6 +278,8 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
         print(summary, file=sys.stderr, flush=True)
         daemon.recorder.close()
         metrics = daemon.metrics()
+        if metrics is not None and not args.raw_metrics:
+            metrics = _fitted(metrics, args, _record_path(args, name, fleet), daemon.tag)
         if follower is not None:
             _close_follower(follower, metrics, daemon.tag)
         if args.out and len(daemon.recorder):
@@ -303,6 +305,25 @@ def _finish_controllers(daemons, names: list[str], args, gains, followers: list)
         )
         shown = {**metrics, "controller": summary} if args.json else metrics
         emit_metrics(shown, args.json, f"{name}: {header}" if fleet else header)
+
+
+def _fitted(metrics: dict, args, record: Path | None, tag: str) -> dict:
+    """The report that fits the flight (`flight_report.fitting_report`), from the
+    controller's own record (what it saw); without one (no --out), a flight that is not
+    the paper's is reported without its tracking error."""
+    from quadctl.flight_report import fitting_report
+    from quadctl.record import load_columns
+
+    commands = metrics.pop("commands", [])
+
+    def rows() -> dict | None:
+        if record is None or not record.is_file():
+            print(f"{tag}: no record (--out DIR): the report has no tracking error",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            return None
+        return load_columns(record)
+
+    return fitting_report(metrics, commands, args.trajectory, rows)
 
 
 def add_parser(sub) -> None:
@@ -385,8 +406,12 @@ def add_parser(sub) -> None:
                    "from the truth and passes --no-mcap)")  # fmt: skip
     add_foxglove(p)
     p.add_argument(
-        "--json", action="store_true", help="print the metrics as one JSON object on stdout"
+        "--json", action="store_true", help="print the report as one JSON object on stdout"
     )
+    p.add_argument("--raw-metrics", action="store_true",
+                   help="print SPEC §3's metrics and the log of the commands flown instead of "
+                   "the report fitted to the flight (`up` passes it: it fits its report to "
+                   "the plant's true states)")  # fmt: skip
     add_home(p)
     p.add_argument(
         "--estimator",

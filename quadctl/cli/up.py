@@ -246,6 +246,7 @@ def _commands(args, port: int, out: Path) -> tuple[list[str], list[str]]:
         "--record-file",
         CONTROLLER_RECORD_FILE,
         "--no-mcap",  # up writes flight.mcap from the truth
+        "--raw-metrics",  # and fits the report to it
         "--plant",
         f"udpout:127.0.0.1:{port}",
         "--gcs",

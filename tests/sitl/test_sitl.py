@@ -60,6 +60,26 @@ TRUTH_RMS_TOL_M = (0.0005, 0.0005, 0.0008)
 # --- flights ---------------------------------------------------------------------------------
 
 
+def test_a_standalone_controller_reports_a_hover_as_a_flight_not_as_the_papers(daemons, tmp_path):
+    """Issue 26: no settle time or overshoot of a flight that has no initial offset; the
+    tracking error from the controller's own record, as text and as JSON."""
+    reports = {}
+    for form in ("text", "json"):
+        port = free_udp_port()
+        plant = start_plant(daemons, port, "--duration", "3")
+        controller = start_controller(daemons, port, "--trajectory", "hover", "--duration", "3",
+                                      "--out", str(tmp_path / form),
+                                      *(["--json"] if form == "json" else []))  # fmt: skip
+        status, reports[form] = controller.finish(timeout=60)
+        assert status == 0, controller.lines
+        assert plant.finish(timeout=10)[0] == 0
+    text, report = reports["text"], json.loads(reports["json"])
+    assert "tracking error" in text and "settle" not in text and "%" not in text, text
+    assert report["report"] == "flight" and "overshoot_z" not in report
+    assert report["tracking_error_m"]["peak_m"] < 0.05
+    assert [seg["command"] for seg in report["segments"]] == ["hover"]
+
+
 def test_lockstep_scenario_1_matches_offline(daemons, tmp_path):
     port = free_udp_port()
     gcs = Listener()

@@ -95,6 +95,16 @@ def test_the_paper_flight_keeps_the_papers_table_and_any_other_gets_the_flight_r
     assert report["motor_saturation_s"] == 0.0 and report["peak_motor_speed"] == 600.0
 
 
+def test_without_a_record_the_report_keeps_the_commands_and_claims_no_error():
+    report = flight_report(None, COMMANDS)
+    assert report["tracking_error_m"] is None
+    first, second = report["segments"]
+    assert (first["command"], second["command"]) == ("hover", "waypoints")
+    assert second["latency_s"] == 0.02 and second["t_received_s"] == 4.98
+    assert all("tracking_error_m" not in seg and seg["waypoints"] == [] for seg in (first, second))
+    assert second["t_end_s"] == second["t_start_s"] == 5.0
+
+
 def test_a_hover_has_no_overshoot_of_a_zero_offset():
     """The paper's table of a flight starting on its reference: no percentage of a zero
     initial z error (today's 221457578.6 %)."""
