@@ -110,4 +110,6 @@ def fitting_report(metrics: dict, commands: list[dict], trajectory: str, rec) ->
     if is_papers(trajectory, commands):
         return {"report": "paper", **metrics}
     common = {k: metrics.get(k) for k in COMMON_KEYS}
+    if "failsafes" in metrics:
+        common["failsafes"] = metrics["failsafes"]
     return {"report": "flight", **flight_report(rec(), commands), **common}

@@ -213,11 +213,24 @@ def _common_rows(m: dict) -> list[tuple[str, str]]:
         ("time at a motor limit", _fmt(m["motor_saturation_s"], " s")),
         ("torque effort ∫‖τ‖ dt", _fmt(m.get("torque_effort_Nms"), " N m s")),
     ]
+    if "failsafes" in m:
+        rows.append(("failsafes (no state for 0.1 s)", _failsafes(m["failsafes"])))
     if m.get("wall_time_s") is not None:
         rows.append(("wall time", _fmt(m["wall_time_s"], " s", 2)))
     if m.get("realtime_factor") is not None:
         rows.append(("real-time factor", _fmt(m["realtime_factor"], "x", 1)))
     return rows
+
+
+def _failsafes(failsafes: list[dict]) -> str:
+    """`none`, or each failsafe: when it began (flight time) and how long it lasted."""
+    if not failsafes:
+        return "none"
+    shown = [f"at {f['t_s']:.3f} s for "
+             + ("the rest of the flight" if f["duration_s"] is None else f"{f['duration_s']:.2f} s")
+             for f in failsafes[:5]]  # fmt: skip
+    more = f", … {len(failsafes) - 5} more (all in --json)" if len(failsafes) > 5 else ""
+    return f"{len(failsafes)}: " + ", ".join(shown) + more
 
 
 def _table(header: str, rows: list[tuple[str, str]]) -> str:

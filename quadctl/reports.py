@@ -210,6 +210,17 @@ FLIGHT = {  # the flight report's (`report: flight`)
         list[Segment], "a command each, in the order flown; the first is the start"
     ),
 }
+Failsafe = _struct("Failsafe", "A time the controller stopped commanding: no state from "
+                   "the plant for 0.1 s (wall clock).", {
+    "t_s": _always(float, "the flight's time of the last state before it, s"),
+    "duration_s": _always(float | None, "wall-clock time without states, s; null: the flight "
+                          "ended in it"),
+    "t_resumed_s": Key(float, "the flight's time of the state that ended it, s; absent: none "
+                       "came"),
+})  # fmt: skip
+FAILSAFES = {
+    "failsafes": _always(list[Failsafe], "each failsafe, in order (the first 100); empty: none")
+}
 _PAPER = {"tag": "paper", "tag_field": "report"}
 _FLIGHT = {"tag": "flight", "tag_field": "report"}
 
@@ -227,11 +238,13 @@ SUMMARIES = {
 }
 PaperReport = _struct("PaperReport", "`quadctl up --json` of the paper's flight (its helix, "
                       "no command): the paper's metrics by the plant's truth, and the two "
-                      "processes' summaries.", {**METRICS, **SUMMARIES}, **_PAPER)  # fmt: skip
+                      "processes' summaries.", {**METRICS, **FAILSAFES, **SUMMARIES},
+                      **_PAPER)  # fmt: skip
 FlightReport = _struct("FlightReport", "`quadctl up --json` of any other flight (hover, "
                        "flown by hand, missions, offboard): the tracking error against the "
                        "reference flown, per command, by the plant's truth, and the two "
-                       "processes' summaries.", {**FLIGHT, **COMMON_METRICS, **SUMMARIES},
+                       "processes' summaries.",
+                       {**FLIGHT, **COMMON_METRICS, **FAILSAFES, **SUMMARIES},
                        **_FLIGHT)  # fmt: skip
 UpReport = PaperReport | FlightReport
 VEHICLE = {
@@ -241,10 +254,11 @@ VEHICLE = {
 }
 FleetPaperVehicle = _struct("FleetPaperVehicle", "A vehicle of a fleet flying the paper's "
                             "flight: its paper's metrics by the plant's truth.",
-                            {**VEHICLE, **METRICS}, **_PAPER)  # fmt: skip
+                            {**VEHICLE, **METRICS, **FAILSAFES}, **_PAPER)  # fmt: skip
 FleetFlightVehicle = _struct("FleetFlightVehicle", "A vehicle of a fleet flying any other "
                              "flight: its flight report by the plant's truth.",
-                             {**VEHICLE, **FLIGHT, **COMMON_METRICS}, **_FLIGHT)  # fmt: skip
+                             {**VEHICLE, **FLIGHT, **COMMON_METRICS, **FAILSAFES},
+                             **_FLIGHT)  # fmt: skip
 FleetLostVehicle = _struct("FleetLostVehicle", "A vehicle of a fleet with no metrics.", {
     **VEHICLE,
     "controller": Key(ControllerSummary, "its controller's summary line, typed"),

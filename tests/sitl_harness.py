@@ -197,7 +197,9 @@ class FakePlant:
             "none",
             *controller_args,
         )
+        self.sock.settimeout(WAIT_S)  # a loaded machine loads the compiled core slowly
         _, self.address = self.sock.recvfrom(4096)  # its heartbeat starts the exchange
+        self.sock.settimeout(5.0)
         self.decoder = wire.Decoder(wire.new_mavlink(1, 25))
 
     def __enter__(self) -> FakePlant:

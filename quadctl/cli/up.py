@@ -302,6 +302,7 @@ def _truth_metrics(follower: FlightFollower, controller_metrics: dict | None,
         metrics, record = follower.metrics.result(), RECORD_FILE
         for key in ("wall_time_s", "realtime_factor"):
             metrics[key] = controller_metrics.get(key)
+    metrics["failsafes"] = controller_metrics.get("failsafes", [])
     path = follower.directory / record
     report = fitting_report(metrics, commands, trajectory, lambda: load_columns(path))
     follower.close(report)

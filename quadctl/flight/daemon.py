@@ -66,6 +66,7 @@ from quadctl.record import Recorder, columns_of
 from quadctl.state import ControlOutput, VehicleState
 
 FAILSAFE_S = 0.1  # wall-clock seconds without a new state
+FAILSAFES_KEPT = 100  # the report names the first this many
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
@@ -150,6 +151,7 @@ class ControllerDaemon:
         self.failsafe = False
         self.steps = 0
         self.failsafes = 0
+        self.failsafe_log: list[dict] = []  # the report's: when each began and ended
         self.beyond_horizon = 0  # real-time ticks with a state too old to predict from
         self.horizons = RecentSamples(30_000)  # a minute at 500 Hz
         self.last_state_wall = 0.0  # wall time of the last state flown or answered again
@@ -383,6 +385,8 @@ class ControllerDaemon:
         self.failsafe = True
         self.fc.commander.set_failsafe(True)
         self.failsafes += 1
+        if len(self.failsafe_log) < FAILSAFES_KEPT:
+            self.failsafe_log.append({"t_s": self._newest_t(), "duration_s": None})
         self._next_tick = None
         self.outbox.say(
             f"failsafe: no state for {FAILSAFE_S * 1000:.0f} ms (last at "
@@ -401,6 +405,9 @@ class ControllerDaemon:
         deterministic)."""
         self.failsafe = False
         self.fc.commander.set_failsafe(False)
+        if self.failsafe_log and self.failsafe_log[-1]["duration_s"] is None:
+            entry = self.failsafe_log[-1]
+            entry["duration_s"], entry["t_resumed_s"] = now - self.last_state_wall, state.t
         seen = self.fc.seen
         if seen is None or state.t - seen.t > 1.5 * self.dt:
             self.fc.resume(state)
@@ -552,6 +559,7 @@ class ControllerDaemon:
         m["realtime_factor"] = span / wall if wall > 0 else None
         refs = self.fc.references
         m["commands"] = list(refs.flown) if refs is not None else []
+        m["failsafes"] = [dict(entry) for entry in self.failsafe_log]
         return m
 
     def summary(self) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -307,6 +308,10 @@ def test_controller_failsafe_without_states(daemons):
     summary = plant.controller.summary()
     assert summary["failsafes"] == "1"
     assert summary["states"] == "21"
+    report = plant.controller.proc.stdout.read()  # the failsafe named, with its times
+    row = next(line for line in report.splitlines() if line.startswith("failsafes"))
+    named = re.search(r"1: at 0\.038 s for ([\d.]+) s$", row)
+    assert named and float(named.group(1)) >= 0.3, row
 
 
 def test_realtime_plant_turns_the_motors_off_when_commands_stop(daemons, tmp_path):

@@ -125,6 +125,13 @@ def test_the_flight_reports_text_has_no_settle_time_nor_percentage():
               "realtime_factor": 1.0}  # fmt: skip
     text = format_metrics(report, "hover, by hand")
     assert "settle" not in text and "%" not in text and "after 10 s" not in text
+    assert "failsafes" not in text  # a report without the key (offline) has no such row
+    failsafes = [{"t_s": 12.3, "duration_s": 0.52, "t_resumed_s": 12.302},
+                 {"t_s": 19.9, "duration_s": None}]  # fmt: skip
+    named = format_metrics({**report, "failsafes": failsafes}, "hover, by hand")
+    assert "2: at 12.300 s for 0.52 s, at 19.900 s for the rest of the flight" in named
+    none = format_metrics({**report, "failsafes": []}, "hover").splitlines()
+    assert any(line.startswith("failsafes") and line.endswith("  none") for line in none)
     lines = text.splitlines()
     row = next(line for line in lines if line.startswith("waypoints"))
     assert row.split()[1:5] == ["zenoh", "5.000", "4.980", "20.0"]

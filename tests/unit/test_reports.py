@@ -26,7 +26,7 @@ METRICS = {
     "report": "paper", "settle_time_s": 0.834, "overshoot_z": 0.005, "rms_error_m": None,
     "peak_error_m": None,
     "peak_motor_speed": 1100.0, "motor_saturation_s": 0.938, "torque_effort_Nms": 0.98,
-    "wall_time_s": 4.9, "realtime_factor": 0.41,
+    "wall_time_s": 4.9, "realtime_factor": 0.41, "failsafes": [],
 }  # fmt: skip
 VALIDATORS = {name: Draft202012Validator(s) for name, s in reports.json_schemas().items()}
 
@@ -116,6 +116,8 @@ FLIGHT = {
     "report": "flight", "tracking_error_m": {"rms_m": 0.01, "p95_m": 0.03, "peak_m": 0.16},
     "segments": [START, SEGMENT], "peak_motor_speed": 1100.0, "motor_saturation_s": 0.0,
     "torque_effort_Nms": 0.98, "wall_time_s": 20.0, "realtime_factor": 1.0,
+    "failsafes": [{"t_s": 12.3, "duration_s": 0.52, "t_resumed_s": 12.302},
+                  {"t_s": 19.9, "duration_s": None}],
 }  # fmt: skip
 
 
@@ -137,6 +139,16 @@ def test_a_flight_report_holds_no_metric_of_the_papers_and_the_papers_none_of_it
     assert not valid({**FLIGHT, **summaries, "segments": [START, unknown]})
     fleet = {"name": "uav1", **FLIGHT, "controller": controller, "plant": None}
     assert VALIDATORS["up_fleet_report"].is_valid({"vehicles": [fleet], "plant": None})
+
+
+def test_each_failsafe_is_named_with_its_times():
+    valid = VALIDATORS["up_report"].is_valid
+    summaries = {"plant": None, "controller": parse_summary(CONTROLLER_LINE, CONTROLLER)}
+    assert valid({**FLIGHT, **summaries})
+    unnamed = {k: v for k, v in FLIGHT.items() if k != "failsafes"}
+    assert not valid({**unnamed, **summaries})
+    assert not valid({**FLIGHT, **summaries, "failsafes": [{"duration_s": 0.5}]})
+    assert not valid({**FLIGHT, **summaries, "failsafes": [{"t_s": "12.3", "duration_s": 0.5}]})
 
 
 def _no_constants(name: str):
