@@ -9,6 +9,7 @@ SIGKILL after `STOP_TIMEOUT_S`.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -470,6 +471,26 @@ def realtime(args) -> bool:
     return args.realtime or (args.duration is None and not args.lockstep)
 
 
+class _Output:
+    """A process's stdout read by a thread as it comes: a fleet controller's report can
+    outgrow a pipe's buffer, and a controller blocked writing it would never exit."""
+
+    def __init__(self, stream) -> None:
+        self._chunks: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _read(self, stream) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            while chunk := stream.read(65536):
+                self._chunks.append(chunk)
+
+    def text(self, timeout: float = 5.0) -> str:
+        """All of it, once the process has ended (its stream closed)."""
+        self._thread.join(timeout)
+        return "".join(self._chunks)
+
+
 class _Flight:
     """The processes of one `up` and the followers writing its logs as it flies."""
 
@@ -477,6 +498,7 @@ class _Flight:
         self.procs: list[subprocess.Popen] = []  # stopped in this order
         self.plant: subprocess.Popen | None = None
         self.controllers: list[subprocess.Popen] = []
+        self.outputs: list[_Output] = []  # each controller's stdout, read as it comes
         self.plant_summaries: dict[str | None, str] = {}  # by vehicle; None: the plant's own
         self.relay: threading.Thread | None = None
         from quadctl.flight_log import FlightFollower
@@ -535,6 +557,7 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
     for cmd in controller_cmds:
         controller = spawn(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
         flight.controllers.append(controller)
+        flight.outputs.append(_Output(controller.stdout))
     flight.procs[1:1] = flight.controllers  # stopped before the router: it carries their last words
     flight.following = [f.follow(flight.stop_following) for f in flight.followers]
     flight.start_plotter()
@@ -624,7 +647,7 @@ def fly_up(args) -> int:
 def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     """The metrics from the truth, the plots, the report on stdout; the exit status."""
     statuses = [p.returncode for p in flight.procs]
-    outputs = [c.stdout.read() if c.stdout else "" for c in flight.controllers]
+    outputs = [output.text() for output in flight.outputs]
     if flight.relay is not None:
         flight.relay.join(2.0)  # the plant has exited: its summary is the stream's last line
     if args.vehicles > 1:
