@@ -1,21 +1,25 @@
-"""Fleets (issue 10): how many vehicles this machine flies, real time and lockstep.
+"""Fleets (issues 10, 24): how many vehicles this machine flies, real time and lockstep.
 
-    python bench/bench_fleet.py [--realtime 2,3,4,5] [--lockstep 1,5,20] [--seconds 10]
+    python bench/bench_fleet.py [--realtime 5,10,20,50] [--lockstep 1,5,20] [--seconds 30]
                                 [--processes one|each] [--no-floor]
 
 First the CPU one vehicle costs per control period on each side (the real code, piece by
 piece, in one process) and the vehicles one core could carry. Then each run is `quadctl up
 --vehicles N --json` (one plant for the fleet, the controllers in one process or, with
 `--processes each`, a process per vehicle; the helix from each vehicle's grid point).
-Real time: the plant's missed deadlines and period jitter p99, and every vehicle's RMS
-error after 5 s by the plant's truth (the worst vehicle, worst axis). Lockstep: the fleet's
-simulated seconds per wall-clock second.
+Real time (issue 24's table): the plant's missed deadlines and period jitter p50/p99, the
+share of the periods the worst vehicle's controller commanded, every vehicle's RMS error
+after 5 s by the plant's truth (the worst vehicle, worst axis), the CPU the plant and the
+controllers took per vehicle (from /proc, over the middle of the flight), and whether N
+holds all four goals; then the largest N that did. Lockstep: the fleet's simulated seconds
+per wall-clock second.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -25,24 +29,35 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from sitl_harness import descendants
+
 from quadctl.record import load
 
 CLI = [sys.executable, "-m", "quadctl"]
 
 
-def fly(n: int, seconds: float, realtime: bool, processes: str = "one") -> tuple[dict, float]:
-    """The report of one fleet flight and its worst RMS after 5 s (m)."""
+def fly(
+    n: int, seconds: float, realtime: bool, processes: str = "one"
+) -> tuple[dict, float, float]:
+    """One fleet flight: its report, its worst RMS after 5 s (m), and the CPU its plant and
+    controllers took per vehicle (cores), from /proc over the middle of the flight."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "fleet"
         mode = ["--realtime"] if realtime else []
-        done = subprocess.run(
+        up = subprocess.Popen(
             [*CLI, "up", "--vehicles", str(n), *mode, "--duration", repr(seconds), "--gcs",
              "none", "--json", "--out", str(out), "--controller-processes", processes],
-            capture_output=True, text=True, timeout=600,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        if done.returncode != 0:
-            raise SystemExit(f"bench_fleet: up --vehicles {n} failed:\n{done.stderr[-2000:]}")
-        report = json.loads(done.stdout)
+        samples = []  # (wall, CPU seconds of the plant and the controllers)
+        while up.poll() is None:
+            samples.append((time.monotonic(), _flight_cpu(up.pid)))
+            time.sleep(0.5)
+        stdout, stderr = up.communicate(timeout=600)
+        if up.returncode != 0:
+            raise SystemExit(f"bench_fleet: up --vehicles {n} failed:\n{stderr[-2000:]}")
+        report = json.loads(stdout)
         if n == 1:  # one vehicle: its metrics and summaries at the top
             report = {"vehicles": [report], "plant": report["plant"]}
         worst = 0.0
@@ -51,7 +66,34 @@ def fly(n: int, seconds: float, realtime: bool, processes: str = "one") -> tuple
             err = rec["position_d"] - rec["position"]
             judged = err[rec["t"] >= 5.0]
             worst = max(worst, float(np.sqrt(np.mean(judged**2, axis=0)).max()))
-        return report, worst
+        return report, worst, _cpu_per_vehicle(samples, n)
+
+
+FLIGHT_ROLES = (b"plant", b"controller")
+
+
+def _flight_cpu(pid: int) -> float:
+    """CPU seconds (user + system) so far of the plant and controller processes below pid."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for child in descendants(pid):
+        try:
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            if not any(role in cmdline for role in FLIGHT_ROLES):
+                continue
+            fields = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
+
+
+def _cpu_per_vehicle(samples: list[tuple[float, float]], n: int) -> float:
+    """Cores per vehicle between 40 % and 90 % of the samples (start-up and stop left out)."""
+    if len(samples) < 5:
+        return float("nan")
+    (w0, c0), (w1, c1) = samples[int(0.4 * len(samples))], samples[int(0.9 * len(samples))]
+    return (c1 - c0) / (w1 - w0) / n if w1 > w0 else float("nan")
 
 
 def _per_call(fn, calls: int) -> float:
@@ -182,9 +224,9 @@ def counts(text: str) -> list[int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--realtime", type=counts, default=[2, 3, 4, 5])
+    parser.add_argument("--realtime", type=counts, default=[5, 10, 20, 50])
     parser.add_argument("--lockstep", type=counts, default=[1, 5, 20])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument(
         "--processes", choices=("one", "each"), default="one",
         help="the fleet's controllers: one process (up's default) or a process each",
@@ -195,23 +237,29 @@ def main() -> None:
         floor()
     print(f"real time, {args.seconds:g} s helix per vehicle, 500 Hz, controllers: "
           f"{'one process' if args.processes == 'one' else 'a process each'}")  # fmt: skip
+    print(
+        "   N  missed deadlines  jitter p50/p99 ms  periods commanded (worst vehicle)  "
+        "worst RMS after 5 s  CPU per vehicle  holds"
+    )
+    held = []
     for n in args.realtime:
-        report, worst = fly(n, args.seconds, True, args.processes)
-        plant = report["plant"]
         if n == 1:
             raise SystemExit("bench_fleet: real time from N = 2 (one vehicle: bench_sitl.py)")
-        steps = plant["steps"]
-        missed = plant.get("missed_deadlines", 0)
-        commanded = plant.get("commands", 0) / (n * steps)
-        print(
-            f"  N = {n:2d}: missed {missed}/{steps} ({100 * missed / steps:.2f} %), "
-            f"periods commanded {100 * commanded:.0f} %, "
-            f"jitter p99 {plant.get('jitter_p99_us', 0) / 1e3:.2f} ms, "
-            f"worst RMS after 5 s {worst * 1e3:.2f} mm"
-        )
+        report, worst, cpu = fly(n, args.seconds, True, args.processes)
+        plant = report["plant"]
+        steps, missed = plant["steps"], plant.get("missed_deadlines", 0)
+        commanded = min(v["controller"]["steps"] for v in report["vehicles"]) / steps
+        p50, p99 = plant.get("jitter_p50_us", 0) / 1e3, plant.get("jitter_p99_us", 0) / 1e3
+        holds = missed <= 0.001 * steps and commanded >= 0.99 and p99 <= 0.5 and worst <= 1e-3
+        held += [n] if holds else []
+        print(f"  {n:2d}  {missed:6d} ({100 * missed / steps:5.2f} %)  {p50:7.3f} / {p99:6.2f}"
+              f"  {100 * commanded:30.1f} %  {worst * 1e3:16.2f} mm  {cpu:12.2f} core"
+              f"  {'yes' if holds else 'no'}")  # fmt: skip
+    print(f"largest N holding all four (≤ 0.1 % missed, ≥ 99 % commanded, p99 ≤ 0.5 ms, "
+          f"≤ 1 mm): {max(held) if held else 'none'}")  # fmt: skip
     print("lockstep")
     for n in args.lockstep:
-        report, worst = fly(n, args.seconds, False, args.processes)
+        report, worst, _ = fly(n, args.seconds, False, args.processes)
         wall = report["plant"]["wall_s"]
         print(
             f"  N = {n:2d}: {args.seconds / wall:.2f} simulated s per wall s "
