@@ -45,16 +45,20 @@ def fly(
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "fleet"
         mode = ["--realtime"] if realtime else []
+        logs = {name: open(Path(tmp) / name, "w+") for name in ("stdout", "stderr")}  # noqa: SIM115
+        # files, not pipes: a fleet's stderr outgrows a pipe nobody reads while it flies
         up = subprocess.Popen(
             [*CLI, "up", "--vehicles", str(n), *mode, "--duration", repr(seconds), "--gcs",
              "none", "--json", "--out", str(out), "--controller-processes", processes],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            stdout=logs["stdout"], stderr=logs["stderr"], text=True,
         )  # fmt: skip
-        samples = []  # (wall, CPU seconds of the plant and the controllers)
+        samples = []  # (wall, CPU seconds of each plant and controller process)
         while up.poll() is None:
             samples.append((time.monotonic(), _flight_cpu(up.pid)))
             time.sleep(0.5)
-        stdout, stderr = up.communicate(timeout=600)
+        stdout, stderr = (Path(f.name).read_text() for f in logs.values())
+        for f in logs.values():
+            f.close()
         if up.returncode != 0:
             raise SystemExit(f"bench_fleet: up --vehicles {n} failed:\n{stderr[-2000:]}")
         report = json.loads(stdout)
@@ -72,10 +76,10 @@ def fly(
 FLIGHT_ROLES = (b"plant", b"controller")
 
 
-def _flight_cpu(pid: int) -> float:
-    """CPU seconds (user + system) so far of the plant and controller processes below pid."""
+def _flight_cpu(pid: int) -> dict[int, float]:
+    """CPU seconds (user + system) so far of each plant and controller process below pid."""
     tick = os.sysconf("SC_CLK_TCK")
-    total = 0.0
+    cpu = {}
     for child in descendants(pid):
         try:
             cmdline = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
@@ -84,16 +88,18 @@ def _flight_cpu(pid: int) -> float:
             fields = Path(f"/proc/{child}/stat").read_text().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
-    return total
+        cpu[child] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return cpu
 
 
-def _cpu_per_vehicle(samples: list[tuple[float, float]], n: int) -> float:
-    """Cores per vehicle between 40 % and 90 % of the samples (start-up and stop left out)."""
+def _cpu_per_vehicle(samples: list[tuple[float, dict[int, float]]], n: int) -> float:
+    """Cores per vehicle between 40 % and 90 % of the samples (start-up and stop left out),
+    over the processes alive at both."""
     if len(samples) < 5:
         return float("nan")
     (w0, c0), (w1, c1) = samples[int(0.4 * len(samples))], samples[int(0.9 * len(samples))]
-    return (c1 - c0) / (w1 - w0) / n if w1 > w0 else float("nan")
+    used = sum(c1[pid] - c0[pid] for pid in c0.keys() & c1.keys())
+    return used / (w1 - w0) / n if w1 > w0 else float("nan")
 
 
 def _per_call(fn, calls: int) -> float:

@@ -227,10 +227,12 @@ class RecentSamples:
         return min(self._added, len(self._ring))
 
     def last(self, n: int | None = None) -> np.ndarray:
-        """The newest `n` (all kept, without), oldest first."""
+        """The newest `n` (all kept, without), oldest first: a copy of only those."""
         n = len(self) if n is None else min(n, len(self))
         end = self._added % len(self._ring)
-        return np.roll(self._ring, -end)[len(self._ring) - n :] if n else self._ring[:0]
+        if n <= end:
+            return self._ring[end - n : end].copy()
+        return np.concatenate((self._ring[len(self._ring) - (n - end) :], self._ring[:end]))
 
 
 class LinkHealth:

@@ -213,6 +213,7 @@ def test_recent_samples_keep_the_newest_in_order_in_memory_allocated_at_once():
     assert len(recent) == 5
     assert recent.last().tolist() == [8, 9, 10, 11, 12]
     assert recent.last(3).tolist() == [10, 11, 12] and recent.last(50).size == 5
+    assert recent.last(2).tolist() == [11, 12]  # within the ring, not across its end
     assert recent._ring is ring  # the same memory all along
 
 
