@@ -60,6 +60,7 @@ if TYPE_CHECKING:
     from quadctl.offline.plotter import Plotter
 
 START_TIMEOUT_S = 10.0
+RELAY_WAIT_S = 10.0  # for the plant's last lines once it has exited (its pipe ends at once)
 COMPILE_TIMEOUT_S = 600.0  # the plant's start when it compiles the flight core first
 STOP_TIMEOUT_S = 3.0
 POLL_S = 0.05
@@ -649,7 +650,7 @@ def _report(args, out: Path, flight: _Flight, interrupted: bool) -> int:
     statuses = [p.returncode for p in flight.procs]
     outputs = [output.text() for output in flight.outputs]
     if flight.relay is not None:
-        flight.relay.join(2.0)  # the plant has exited: its summary is the stream's last line
+        flight.relay.join(RELAY_WAIT_S)  # the plant has exited: its summary is the stream's last
     if args.vehicles > 1:
         return _fleet_report(args, out, outputs, flight, statuses, interrupted)
     from quadctl.reports import PLANT
