@@ -380,7 +380,9 @@ def test_up_secure_flies_with_all_of_it(secure_dir, tmp_path):
     assert "secured: signed MAVLink, zenoh over TLS" in res.stderr
     plant = [line for line in res.stderr.splitlines() if line.startswith("plant: summary")]
     refusals = [line for line in res.stderr.splitlines() if "refusing" in line]
-    assert len(plant) == 1 and " unsigned=0 " in plant[0], (plant, refusals, res.stderr[-4000:])
+    if len(plant) != 1:  # seen missing in fresh clones: the whole stderr, untruncated
+        print(res.stderr)
+    assert len(plant) == 1 and " unsigned=0 " in plant[0], (plant, refusals)
     tlog = mavutil.mavlink_connection(str(tmp_path / "run" / "flight.tlog"))
     first = tlog.recv_match(type="HIL_ACTUATOR_CONTROLS")
     assert first is not None and first.get_msgbuf()[2] & 1  # signed on the wire
