@@ -93,11 +93,14 @@ def _flight_cpu(pid: int) -> dict[int, float]:
 
 
 def _cpu_per_vehicle(samples: list[tuple[float, dict[int, float]]], n: int) -> float:
-    """Cores per vehicle between 40 % and 90 % of the samples (start-up and stop left out),
-    over the processes alive at both."""
-    if len(samples) < 5:
+    """Cores per vehicle over the middle of the flight: the samples taken while all of its
+    plant and controller processes ran (before start-up is done and after the stop some
+    are missing), their first and last fifth left out."""
+    full = max((len(cpu) for _, cpu in samples), default=0)
+    flying = [(wall, cpu) for wall, cpu in samples if full and len(cpu) == full]
+    if len(flying) < 5:
         return float("nan")
-    (w0, c0), (w1, c1) = samples[int(0.4 * len(samples))], samples[int(0.9 * len(samples))]
+    (w0, c0), (w1, c1) = flying[len(flying) // 5], flying[-1 - len(flying) // 5]
     used = sum(c1[pid] - c0[pid] for pid in c0.keys() & c1.keys())
     return used / (w1 - w0) / n if w1 > w0 else float("nan")
 
