@@ -119,7 +119,6 @@ def _per_call(fn, calls: int) -> float:
 def _closed_loop_states(vehicle, gains, count: int) -> list:
     """`count` (state, specific force) of the helix flown in closed loop from its start,
     so the flight computer is timed on what it meets in flight (not saturated, on path)."""
-    from plant.daemon import specific_force
     from quadctl.flight.computer import FlightComputer
     from quadctl.model.dynamics import Quadrotor
 
@@ -128,7 +127,7 @@ def _closed_loop_states(vehicle, gains, count: int) -> list:
     fc = FlightComputer(vehicle, gains, "helix", lockstep=False)
     out = []
     for _ in range(count):
-        state, force = plant.state(), specific_force(plant)
+        state, force = plant.state(), plant.specific_force()
         out.append((state, force))
         fc.measure(state, force)
         plant.step(fc.command(state.t).omega)
@@ -141,7 +140,7 @@ def floor(calls: int = 3000) -> None:
     codec, flight computer and model), and the vehicles one core could carry at 500 Hz."""
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
-    from plant.daemon import specific_force
+    from bridge.wire_kernels import StateEncoder
     from quadctl.flight.computer import FlightComputer
     from quadctl.model.disturbances import for_scenario
     from quadctl.model.dynamics import Quadrotor
@@ -161,7 +160,7 @@ def floor(calls: int = 3000) -> None:
     disturbance = for_scenario(3, dt, 0)
     mav = wire.new_mavlink(1, 1)
     decoder = wire.Decoder(wire.new_mavlink(1, 1), True)
-    state_frame = wire.encode_hil_state(mav, ltp, plant.state(), specific_force(plant))
+    state_frame = wire.encode_hil_state(mav, ltp, plant.state(), plant.specific_force())
     omega = (400.0, 400.0, 400.0, 400.0)
     command_frame = wire.encode_actuator_controls(mav, 0, omega, 1000.0, True, False)
     flown = _closed_loop_states(vehicle, gains, calls)
@@ -193,8 +192,10 @@ def floor(calls: int = 3000) -> None:
     def simulate():
         plant.step(omega, *disturbance.sample())
 
-    def encode_state():
-        wire.encode_hil_state(mav, ltp, plant.state(), specific_force(plant))
+    encoder = StateEncoder(ltp)
+
+    def encode_state():  # as the plant does: the compiled kernel
+        encoder.encode(mav, plant.t, plant.state_array, plant.specific_force())
 
     def encode_command():
         wire.encode_actuator_controls(mav, 0, omega, 1000.0, True, False)

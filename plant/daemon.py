@@ -418,6 +418,16 @@ class PlantDaemon:
                 pass
         return bool(ready)
 
+    def _rest(self, timeout: float) -> bool:
+        """Real time between deadlines: one vehicle sleeps on its socket (`_poll`); a fleet
+        sleeps on the clock, then handles what has come on any link. Its commands then
+        never wake it: on a shared core each wake-up of this (SCHED_FIFO) process
+        preempted the controller mid-send, once per vehicle and period."""
+        if not self.fleet:
+            return self._poll(timeout)
+        time.sleep(timeout)
+        return self._poll(0.0)
+
     def _heartbeat(self, now: float) -> None:
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_S
@@ -486,12 +496,12 @@ class PlantDaemon:
         vehicles = self.vehicles
         first = True
         while not self._done():
-            # sleep on the sockets (handling commands) until `spin` before the deadline,
+            # sleep (handling commands) until `spin` before the deadline,
             while True:
                 remaining = deadline - clock() - spin
                 if remaining <= 0.0:
                     break
-                if self._poll(min(remaining, SLEEP_CHUNK_S)):
+                if self._rest(min(remaining, SLEEP_CHUNK_S)):
                     continue
                 if self.stop_requested:
                     return

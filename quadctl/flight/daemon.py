@@ -613,7 +613,9 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
     clock = time.perf_counter
-    selector = selectors.DefaultSelector()
+    # select(2), not epoll: epoll's timeout is in whole milliseconds (Python rounds a
+    # 0.1 ms wait up to 1 ms), and the ticks aim within a 2 ms period
+    selector = selectors.SelectSelector()
     watch = None
     active: list[ControllerDaemon] = []
     try:
