@@ -48,7 +48,7 @@ from foxglove.messages import (
 from bridge.frames import euler_to_quaternion
 from quadctl.metrics import MetricsStream
 from quadctl.params import LIVE_HZ
-from quadctl.processes import die_with_parent
+from quadctl.processes import die_with_parent, release_free_memory
 from quadctl.record import (
     META_SUFFIX,
     RECORD_FILE,
@@ -277,6 +277,7 @@ class LiveChannels:
 
 
 FOLLOW_S = 1.0  # a follower reads the new blocks, and closes an MCAP chunk, this often
+TRIM_POLLS = 60  # and gives the C heap's free pages back every this many polls
 
 
 class FlightFollower:
@@ -345,8 +346,12 @@ class FlightFollower:
         """Poll every `FOLLOW_S` in a thread until `stop` is set (then `finish`)."""
 
         def run() -> None:
+            polls = 0
             while not stop.wait(FOLLOW_S):
                 self.poll()
+                polls += 1
+                if polls % TRIM_POLLS == 0:
+                    release_free_memory()
 
         thread = threading.Thread(target=run, name=f"follow {self.directory}", daemon=True)
         thread.start()

@@ -57,3 +57,15 @@ def ignore_stop_signals() -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
     gc.freeze()
+
+
+def release_free_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc's `malloc_trim`; nothing
+    elsewhere). A long flight's logging frees as much as it allocates, but the freed
+    chunks are scattered among live ones and the resident size creeps up (≈ 2 MB a
+    quarter hour with foxglove's per-step logging, measured): this returns them."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except AttributeError:  # not glibc
+        return
+    trim(0)
