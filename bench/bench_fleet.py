@@ -243,6 +243,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--no-floor", action="store_true", help="skip the per-vehicle costs")
     args = parser.parse_args()
+    if 1 in args.realtime:
+        parser.error("--realtime counts from N = 2 (one vehicle: bench_sitl.py)")
     if not args.no_floor:
         floor()
     print(f"real time, {args.seconds:g} s helix per vehicle, 500 Hz, controllers: "
@@ -253,8 +255,6 @@ def main() -> None:
     )
     held = []
     for n in args.realtime:
-        if n == 1:
-            raise SystemExit("bench_fleet: real time from N = 2 (one vehicle: bench_sitl.py)")
         report, worst, cpu = fly(n, args.seconds, True, args.processes)
         plant = report["plant"]
         steps, missed = plant["steps"], plant.get("missed_deadlines", 0)

@@ -121,12 +121,22 @@ def report(side: str, labels: list[str], step_label: str) -> None:
 
 def profile(side: str, seconds: float) -> None:
     from quadctl.cli.main import main as quadctl_main
+    from quadctl.cli.up import free_port as up_free_port
 
     CALLS.clear()
     port = free_port()
     duration = ["--duration", str(seconds)]
     plant_args = ["plant", "--listen", f"udpin:127.0.0.1:{port}", *duration]
-    controller_args = ["controller", "--plant", f"udpout:127.0.0.1:{port}", "--gcs", "none"]
+    zenoh = up_free_port(7447, kind=socket.SOCK_STREAM)  # not the default's, if it is taken
+    controller_args = [
+        "controller",
+        "--plant",
+        f"udpout:127.0.0.1:{port}",
+        "--gcs",
+        "none",
+        "--zenoh-endpoint",
+        f"tcp/127.0.0.1:{zenoh}",
+    ]
     controller_args += ["--trajectory", "helix", *duration]
     if side == "controller":
         other = subprocess.Popen([*CLI, *plant_args], stderr=subprocess.PIPE, text=True)
