@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
+from bridge import default_plane
 from quadctl.state import Vec3, wrap_pi
 
 Quat = tuple[float, float, float, float]  # (w, x, y, z), Hamilton product
@@ -193,6 +194,24 @@ LTP_TO_ENU = 37
 LTP_SIZE = 67
 
 
+def fit_plane(home: Home, radius: float) -> tuple:
+    """`LocalTangentPlane`'s polynomials fitted by least squares to pymap3d on a 9×9×9 grid
+    spanning ±radius: (the span of the geodetic offsets, ENU -> geodetic coefficients,
+    geodetic -> ENU coefficients), one tuple of ten a coordinate."""
+    grid = np.linspace(-radius, radius, 9)
+    e, n, u = (a.ravel() for a in np.meshgrid(grid, grid, grid, indexing="ij"))
+    lat, lon, alt = pymap3d.enu2geodetic(e, n, u, home.lat_deg, home.lon_deg, home.alt_m)
+    d_geo = (lat - home.lat_deg, lon - home.lon_deg, alt - home.alt_m)
+    # Inputs scaled to [-1, 1] keep both least-squares problems well conditioned.
+    geo_span = tuple(float(np.abs(d).max()) for d in d_geo)
+    forward = _quadratic_terms(e / radius, n / radius, u / radius)
+    inverse = _quadratic_terms(*(d / s for d, s in zip(d_geo, geo_span, strict=True)))
+    to_geo = np.linalg.lstsq(forward, np.stack(d_geo, 1), rcond=None)[0]
+    to_enu = np.linalg.lstsq(inverse, np.stack([e, n, u], 1), rcond=None)[0]
+    columns = (tuple(tuple(float(c) for c in col) for col in m.T) for m in (to_geo, to_enu))
+    return (geo_span, *columns)
+
+
 class LocalTangentPlane:
     """Fast local ENU <-> geodetic around one home point, for the 500 Hz message path.
 
@@ -201,24 +220,19 @@ class LocalTangentPlane:
     and u. Inside that cube the neglected third-order terms are ~d³/R_earth² (< 1 µm at
     200 m; the tests require < 1 mm against pymap3d); outside it, both directions fall
     back to pymap3d. `packed` holds the same numbers for compiled code (LTP_* layout).
+    The default home's plane is not fitted but kept (`bridge.default_plane`): the same
+    last bits on every machine.
     """
 
     def __init__(self, home: Home = DEFAULT_HOME, radius: float = 250.0):
         if not radius > 0.0:
             raise ValueError("radius must be > 0")
         self.home, self.radius = home, float(radius)
-        grid = np.linspace(-radius, radius, 9)
-        e, n, u = (a.ravel() for a in np.meshgrid(grid, grid, grid, indexing="ij"))
-        lat, lon, alt = pymap3d.enu2geodetic(e, n, u, home.lat_deg, home.lon_deg, home.alt_m)
-        d_geo = (lat - home.lat_deg, lon - home.lon_deg, alt - home.alt_m)
-        # Inputs scaled to [-1, 1] keep both least-squares problems well conditioned.
-        self._geo_span = tuple(float(np.abs(d).max()) for d in d_geo)
-        forward = _quadratic_terms(e / radius, n / radius, u / radius)
-        inverse = _quadratic_terms(*(d / s for d, s in zip(d_geo, self._geo_span, strict=True)))
-        to_geo = np.linalg.lstsq(forward, np.stack(d_geo, 1), rcond=None)[0]
-        to_enu = np.linalg.lstsq(inverse, np.stack([e, n, u], 1), rcond=None)[0]
-        self._to_geo = tuple(tuple(float(c) for c in col) for col in to_geo.T)
-        self._to_enu = tuple(tuple(float(c) for c in col) for col in to_enu.T)
+        if home == DEFAULT_HOME and self.radius == default_plane.RADIUS_M:  # kept, see there
+            fit = (default_plane.GEO_SPAN, default_plane.TO_GEO, default_plane.TO_ENU)
+        else:
+            fit = fit_plane(home, self.radius)
+        self._geo_span, self._to_geo, self._to_enu = fit
         self.packed = np.array(
             [self.radius, home.lat_deg, home.lon_deg, home.alt_m, *self._geo_span,
              *(c for col in self._to_geo for c in col), *(c for col in self._to_enu for c in col)]

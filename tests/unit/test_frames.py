@@ -551,3 +551,18 @@ def test_local_tangent_plane_falls_back_to_pymap3d_outside_its_radius():
     assert ltp.to_enu(*geo) == f.geodetic_to_enu(*geo)
     with pytest.raises(ValueError):
         f.LocalTangentPlane(radius=0.0)
+
+
+def test_the_default_plane_is_the_kept_fit_and_a_fit_made_now_agrees_with_it():
+    from bridge import default_plane as kept
+
+    ltp = f.LocalTangentPlane()
+    assert (ltp._geo_span, ltp._to_geo, ltp._to_enu) == (kept.GEO_SPAN, kept.TO_GEO, kept.TO_ENU)
+    assert f.LocalTangentPlane(f.Home(), 250.0).packed.tolist() == ltp.packed.tolist()
+    span, to_geo, to_enu = f.fit_plane(f.Home(), kept.RADIUS_M)  # on this machine's numpy
+    assert np.allclose(span, kept.GEO_SPAN, rtol=1e-12, atol=0.0)
+    for now, then in zip((*to_geo, *to_enu), (*kept.TO_GEO, *kept.TO_ENU), strict=True):
+        scale = max(map(abs, then))
+        assert np.abs(np.subtract(now, then)).max() <= 1e-12 * scale
+    # another home or radius is fitted, as before
+    assert f.LocalTangentPlane(f.Home(), 200.0)._to_geo != kept.TO_GEO
