@@ -99,12 +99,15 @@ OnCommand = Callable[[str, object, Callable[[bool, str | None], None]], None]
 
 
 class FleetWatch:
-    """The fleet's states and plans (quadctl/*/state, /plan), each decoded once and given
-    to every monitor (a `SeparationMonitor` per vehicle of this process; each skips its
-    own vehicle)."""
+    """The fleet's states and plans (quadctl/*/state, /plan), each decoded once: a state
+    stored once in the position table every monitor of this process reads (a
+    `SeparationMonitor` per vehicle; each skips its own), a plan given to each."""
 
     def __init__(self, session: zenoh.Session, monitors: list):
         self.monitors = monitors
+        self.positions = monitors[0].positions  # the first's table, shared by all
+        for monitor in monitors[1:]:
+            monitor.positions = self.positions
         self.bad_payloads = 0
         self._entities = [
             session.declare_subscriber(schemas.FLEET_STATES, self._on_state),
@@ -118,9 +121,7 @@ class FleetWatch:
             self.bad_payloads += 1
             return
         if None not in position:
-            name = schemas.vehicle_of(str(sample.key_expr))
-            for monitor in self.monitors:
-                monitor.observe(name, position)
+            self.positions.observe(schemas.vehicle_of(str(sample.key_expr)), position)
 
     def _on_plan(self, sample: zenoh.Sample) -> None:
         try:

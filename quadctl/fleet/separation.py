@@ -50,21 +50,46 @@ def _at(samples: list[Sample], times: list[float], t: float) -> Vec3:
     return (x, y, z)
 
 
+class Positions:
+    """The fleet's newest positions by vehicle, thread-safe. A process flying several
+    vehicles keeps one for all its monitors (`FleetWatch`): each state is stored once,
+    not once per monitor."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._by_name: dict[str, Vec3] = {}
+
+    def observe(self, name: str, position: Sequence[float]) -> None:
+        if len(position) != 3 or not all(map(math.isfinite, position)):
+            return
+        with self._lock:
+            self._by_name[name] = (float(position[0]), float(position[1]), float(position[2]))
+
+    def others(self, own: str) -> list[tuple[str, Vec3]]:
+        with self._lock:
+            return [(n, p) for n, p in self._by_name.items() if n != own]
+
+    def forget(self, name: str) -> None:
+        with self._lock:
+            self._by_name.pop(name, None)
+
+
 class SeparationMonitor:
+    """One vehicle's view of the fleet; `positions` is the table it reads (its own, or
+    one shared by the monitors of a process)."""
+
     def __init__(self, own: str, threshold: float = DEFAULT_THRESHOLD_M):
         if not (math.isfinite(threshold) and threshold > 0):
             raise ValueError("the separation threshold must be > 0")
         self.own, self.threshold = own, threshold
+        self.positions = Positions()
         self._lock = threading.Lock()
-        self._positions: dict[str, Vec3] = {}
         self._plans: dict[str, tuple[list[Sample], list[float]]] = {}
         self._close: set[str] = set()
 
     def observe(self, name: str, position: Sequence[float]) -> None:
-        if name == self.own or len(position) != 3 or not all(map(math.isfinite, position)):
-            return
-        with self._lock:
-            self._positions[name] = (float(position[0]), float(position[1]), float(position[2]))
+        if name != self.own:
+            self.positions.observe(name, position)
 
     def plan(self, name: str, samples: list[Sample]) -> None:
         if name == self.own or not samples:
@@ -75,14 +100,13 @@ class SeparationMonitor:
 
     def forget(self, name: str) -> None:
         """A vehicle that left (its liveliness token went)."""
+        self.positions.forget(name)
         with self._lock:
-            self._positions.pop(name, None)
             self._plans.pop(name, None)
             self._close.discard(name)
 
     def nearest(self, own: Sequence[float]) -> tuple[str, float] | None:
-        with self._lock:
-            others = list(self._positions.items())
+        others = self.positions.others(self.own)
         if not others:
             return None
         return min(((n, math.dist(own, p)) for n, p in others), key=lambda item: item[1])
@@ -90,8 +114,9 @@ class SeparationMonitor:
     def crossings(self, own: Sequence[float]) -> list[tuple[str, float]]:
         """(name, distance) of each vehicle that has just come within the threshold."""
         out = []
+        others = self.positions.others(self.own)
         with self._lock:
-            for name, p in self._positions.items():
+            for name, p in others:
                 d = math.dist(own, p)
                 if d < self.threshold and name not in self._close:
                     self._close.add(name)

@@ -66,3 +66,19 @@ def test_plan_payload_round_trip_and_refusals():
         with pytest.raises(schemas.SchemaError):
             schemas.decode_plan(bad)
     assert schemas.vehicle_of("quadctl/uav7/plan") == "uav7"
+
+
+def test_monitors_sharing_one_table_each_see_the_others_but_not_themselves():
+    """A fleet process's monitors read one position table (`FleetWatch` shares the first
+    monitor's): a state is stored once, and each monitor skips its own vehicle."""
+    a, b, c = (SeparationMonitor(name, 1.0) for name in ("uav1", "uav2", "uav3"))
+    b.positions = c.positions = a.positions
+    for name, x in (("uav1", 0.0), ("uav2", 0.5), ("uav3", 3.0)):
+        a.positions.observe(name, (x, 0.0, 0.0))
+    assert a.nearest((0.0, 0.0, 0.0)) == ("uav2", 0.5)
+    assert b.nearest((0.5, 0.0, 0.0)) == ("uav1", 0.5)
+    assert c.nearest((3.0, 0.0, 0.0)) == ("uav2", 2.5)
+    assert a.crossings((0.0, 0.0, 0.0)) == [("uav2", 0.5)]
+    assert b.crossings((0.5, 0.0, 0.0)) == [("uav1", 0.5)]  # its own crossings, apart
+    a.positions.observe("uav2", (float("nan"), 0.0, 0.0))  # not finite: not taken
+    assert a.nearest((0.0, 0.0, 0.0)) == ("uav2", 0.5)
