@@ -99,12 +99,6 @@ def instrument(pieces) -> list[str]:
     return labels
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def report(side: str, labels: list[str], step_label: str) -> None:
     """µs a step of each piece, counting the calls that start within the flight: from the
     first call of `step_label` (once a step) to the end of its last."""
@@ -121,13 +115,13 @@ def report(side: str, labels: list[str], step_label: str) -> None:
 
 def profile(side: str, seconds: float) -> None:
     from quadctl.cli.main import main as quadctl_main
-    from quadctl.cli.up import free_port as up_free_port
+    from quadctl.cli.up import free_port
 
     CALLS.clear()
-    port = free_port()
+    port = free_port(0)  # any UDP port the kernel hands out
     duration = ["--duration", str(seconds)]
     plant_args = ["plant", "--listen", f"udpin:127.0.0.1:{port}", *duration]
-    zenoh = up_free_port(7447, kind=socket.SOCK_STREAM)  # not the default's, if it is taken
+    zenoh = free_port(7447, kind=socket.SOCK_STREAM)  # not the default's, if it is taken
     controller_args = [
         "controller",
         "--plant",

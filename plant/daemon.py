@@ -18,7 +18,8 @@ every vehicle has been answered, in real time at one deadline for all.
   computed), so the timeout follows the typical round trip, not its tail: on this VM the
   p99 is several times the p90 (scheduler wake-ups), and 3 × p99 made a loss cost 6 ms.
 - Real time: step on the wall clock at absolute deadlines (`rate` × speed factor), sleeping
-  on the socket in chunks of at most `SLEEP_CHUNK_S` and busy-waiting the last `spin`
+  in chunks of at most `SLEEP_CHUNK_S` (one vehicle on its socket, a fleet on the clock,
+  reading its links as it wakes: `_rest`) and busy-waiting the last `spin`
   seconds (default `SPIN_S` = 2 ms, the whole period at 500 Hz: a VM can wake a sleeping
   process milliseconds late, so the plant spends a core on its timing, as a SITL
   simulator does; `--spin-ms 0.3` saves the core at 0.46 % missed deadlines). Each tick
