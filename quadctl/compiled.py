@@ -4,13 +4,13 @@ Every kernel module compiles its entry points when imported (`@njit(signature,
 cache=True)`), from the cache when it holds them: beside the sources (`__pycache__`), or,
 where that cannot be written (a read-only install), in the user's cache directory
 (numba's own fallback, `$XDG_CACHE_HOME/numba` or `~/.cache/numba`). `load` imports them
-all and, if that takes long enough to be a compilation, says so once.
+all and, when numba starts compiling one (rather than loading it), says so once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
-import threading
 import time
 from collections.abc import Callable
 
@@ -24,30 +24,41 @@ KERNEL_MODULES = (
     "bridge.wire_kernels",
     "quadctl.metrics",
 )
-NOTICE_AFTER_S = 3.0  # far longer than loading from the cache takes: it is compiling
 COMPILE_S = 60  # about what a first compilation takes on a 2-core machine
 COMPILING = "compiling the flight core, once"  # `up` waits longer when a daemon says it
 
 
 def load(say: Callable[[str], None] | None = None, modules=KERNEL_MODULES) -> float:
-    """Import every kernel module; if it has not finished NOTICE_AFTER_S after numba's own
-    import, `say` (once) that the core is compiling. The seconds it took."""
-    import numba  # noqa: F401 — its own import (≈ 1 s) is not the core's compilation
+    """Import every kernel module; `say` (once) that the core is compiling as soon as numba
+    starts compiling a kernel its cache did not hold. The seconds it took."""
+    from numba.core import event
 
     start = time.perf_counter()
-    timer = None
-    if say is not None:
-        text = f"{COMPILING}: ≈ {COMPILE_S} s (later runs load it from the cache)"
-        timer = threading.Timer(NOTICE_AFTER_S, say, (text,))
-        timer.daemon = True
-        timer.start()
-    try:
+    with contextlib.ExitStack() as listening:
+        if say is not None:
+            listening.enter_context(event.install_listener("numba:compile", _notice(say)))
         for name in modules:
             importlib.import_module(name)
-    finally:
-        if timer is not None:
-            timer.cancel()
     return time.perf_counter() - start
+
+
+def _notice(say: Callable[[str], None]):
+    """A numba event listener that says COMPILING when the first compilation starts
+    (loading a kernel from the cache is no compile event)."""
+    from numba.core import event
+
+    class Notice(event.Listener):
+        said = False
+
+        def on_start(self, event) -> None:
+            if not self.said:
+                self.said = True
+                say(f"{COMPILING}: ≈ {COMPILE_S} s (later runs load it from the cache)")
+
+        def on_end(self, event) -> None:
+            pass
+
+    return Notice()
 
 
 def compiled_now(modules=KERNEL_MODULES) -> int:
