@@ -38,6 +38,7 @@ time, flight events (a mission item reached) and notices (STATUSTEXT) as they ha
 
 from __future__ import annotations
 
+import math
 import selectors
 import signal
 import time
@@ -58,7 +59,7 @@ from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.gcs import GcsServer, ParameterStore
 from quadctl.flight.intake import Kind, PlantIntake, Verdict
 from quadctl.flight.link_clock import LinkClock, LinkHealth, RecentSamples
-from quadctl.flight.outbox import Outbox
+from quadctl.flight.outbox import Outbox, next_on_grid
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
@@ -68,6 +69,8 @@ from quadctl.state import ControlOutput, VehicleState
 FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 FAILSAFES_KEPT = 100  # the report names the first this many
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
+PUBLISH_SLACK_S = 4e-4  # a fleet's loop publishes held zenoh states with this much time free
+HOLD_MAX_S = 0.04  # or once they have waited this long (two periods of the zenoh state)
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most
@@ -165,6 +168,9 @@ class ControllerDaemon:
         self._next_tick: float | None = None  # real time: when the next command leaves
         self.due = 0.0  # wall time: call service() again by then
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
+        # a fleet's loop publishes the zenoh states when nothing is due (`publish_held`)
+        self.hold_publications = False
+        self._unpublished: tuple | None = None  # (state, reference, output, since)
 
     def _gcs_services(self) -> tuple[GcsServer | None, wire.Decoder | None]:
         """The GCS link's services and decoder (None, None without a GCS link); the link is
@@ -335,10 +341,25 @@ class ControllerDaemon:
             self.progress(min(flown, duration), duration)
         if duration is not None and flown >= duration - 0.5 * self.dt:
             self.finished = True
-        outbox.publish_state(fc, state, out, now)
+        if outbox.state_due(now):  # the newest state: a fleet's loop may hold it back
+            self._unpublished = (state, fc.reference, out, now)
+            if not self.hold_publications:
+                self.publish(now)
         live = self.live
         if live is not None and live.due(now):
             live.publish(now, state, fc.reference, out)
+
+    @property
+    def held_since(self) -> float | None:
+        """Since when a zenoh state has waited to be published (`hold_publications`)."""
+        return None if self._unpublished is None else self._unpublished[3]
+
+    def publish(self, now: float) -> None:
+        """The zenoh state due, if it has not gone out yet."""
+        held = self._unpublished
+        if held is not None:
+            self._unpublished = None
+            self.outbox.publish_state(self.fc, held[0], held[1], held[2], now)
 
     # --- the ground station -----------------------------------------------------------
 
@@ -422,7 +443,7 @@ class ControllerDaemon:
         """Real time, once the plant's clock runs: ask the plant for its clock."""
         if now < self._next_timesync or self.clock.arrivals == 0:
             return
-        self._next_timesync = now + TIMESYNC_S
+        self._next_timesync = next_on_grid(now, TIMESYNC_S, self.outbox.phase)
         stamp = time.perf_counter_ns()
         self.intake.expect_timesync(stamp)
         self.plant.send(wire.encode_timesync(self.mav, 0, stamp))
@@ -599,6 +620,21 @@ class ControllerDaemon:
         return f"{self.tag}: summary " + " ".join(f"{k}={v}" for k, v in fields.items())
 
 
+def publish_held(daemons: list[ControllerDaemon], clock: Callable[[], float]) -> None:
+    """A fleet's held zenoh states, one after another while nothing is due within
+    `PUBLISH_SLACK_S`, and any held `HOLD_MAX_S` regardless. Each costs ≈ 0.2 ms (its
+    plan once a second ≈ 1 ms): published at once they held up the vehicles whose
+    commands came next, past their periods."""
+    soonest = min((d.due for d in daemons), default=math.inf)
+    for daemon in daemons:
+        since = daemon.held_since
+        if since is None:
+            continue
+        now = clock()
+        if soonest - now >= PUBLISH_SLACK_S or now - since >= HOLD_MAX_S:
+            daemon.publish(now)
+
+
 def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
     """Several vehicles' controllers in one process (`quadctl controller --vehicles N`):
     one loop waits on all their plant links at once and serves each daemon what is due
@@ -619,7 +655,9 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
     watch = None
     active: list[ControllerDaemon] = []
     try:
-        for daemon in daemons:
+        for i, daemon in enumerate(daemons):
+            daemon.outbox.phase = i / len(daemons)  # their periodic work spread over time
+            daemon.hold_publications = True
             daemon.start()
             daemon.plant.timeout = 0.0
             selector.register(daemon.plant.fileno(), selectors.EVENT_READ, daemon)
@@ -646,7 +684,9 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
                 if not daemon.running(now):
                     selector.unregister(daemon.plant.fileno())
                     active.remove(daemon)
+                    daemon.publish(now)
                     daemon.close()
+            publish_held(active, clock)
     finally:
         if watch is not None:
             watch.close()

@@ -6,10 +6,16 @@ the flight's events and notices (STATUSTEXT) as they happen, and at 1 Hz of wall
 the HEARTBEAT (to the plant and the GCS) and the plant link's health (SYS_STATUS and
 NAMED_VALUE_FLOAT to the GCS; `link_degraded` / `link_recovered` when it crosses the
 limits). The flight computer is passed to each call: a restarted plant replaces it.
+
+Each periodic message keeps to a fixed grid of wall-clock times, shifted by the outbox's
+`phase`: a fleet flown by one process gives each vehicle its own phase, so their zenoh
+states (≈ 0.1 ms of work each) fall in different control periods instead of all in one,
+where they delayed the other vehicles' commands past their periods.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
 from bridge import mavlink as wire
@@ -21,14 +27,20 @@ from quadctl.fleet.separation import SeparationMonitor, sample_plan
 from quadctl.flight.computer import FlightComputer
 from quadctl.flight.gcs import GcsServer, telemetry
 from quadctl.flight.link_clock import LinkClock, LinkHealth
-from quadctl.state import ControlOutput, VehicleState
+from quadctl.state import ControlOutput, Reference, VehicleState
 
 HEARTBEAT_S = 1.0
 LINK_STATUS_S = 1.0
 DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
 DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+HEALTH_S = 0.1  # the zenoh state's link health is taken again this often (wall clock)
 PLAN_S = 1.0  # the plan is published again this often (wall clock), and on every new one
+
+
+def next_on_grid(now: float, period: float, phase: float) -> float:
+    """The first time after `now` of the schedule (phase + k)·period, k whole."""
+    return (math.floor(now / period - phase) + 1.0 + phase) * period
 
 
 class Outbox:
@@ -57,6 +69,9 @@ class Outbox:
         self._next_state_pub = 0.0
         self._next_plan_pub = 0.0
         self._link_degraded = False
+        self._health: dict = {}
+        self._next_health = 0.0
+        self.phase = 0.0  # where in each period its periodic messages fall, in [0, 1)
 
     def say(self, text: str) -> None:
         """A line on stderr, after the tag."""
@@ -104,16 +119,18 @@ class Outbox:
                 self.to_gcs(self.station.statustext(f"{what}: {text}"))
             self.status(what, reason=text)
 
+    def state_due(self, now: float) -> bool:
+        """With zenoh: a state is due (`STATE_HZ`)."""
+        return self.zenoh is not None and now >= self._next_state_pub
+
     def publish_state(
-        self, fc: FlightComputer, state: VehicleState, out: ControlOutput, now: float
-    ) -> None:
-        """With zenoh, at `STATE_HZ`: the state (with the reference, the link's health and
-        the nearest vehicle), the separations crossed, and the plan when due."""
+        self, fc: FlightComputer, state: VehicleState, ref: Reference, out: ControlOutput,
+        now: float,
+    ) -> None:  # fmt: skip
+        """When due (`state_due`): the state (with its reference, the link's health and the
+        nearest vehicle), the separations crossed, and the plan when due."""
         link = self.zenoh
-        if link is None or now < self._next_state_pub:
-            return
-        self._next_state_pub = now + 1.0 / STATE_HZ
-        ref = fc.reference
+        self._next_state_pub = next_on_grid(now, 1.0 / STATE_HZ, self.phase)
         p, pd = state.position, ref.position
         monitor = self.monitor
         link.publish_state(
@@ -126,7 +143,7 @@ class Outbox:
                 (pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]),
                 fc.mode,
                 out.omega,
-                self.link_health(fc),
+                self.link_health(fc, now),
                 monitor.nearest(p),
                 fc.law.sliding(out) if fc.law_running else None,
             )
@@ -144,12 +161,18 @@ class Outbox:
         self._next_plan_pub = now + PLAN_S
         self.zenoh.publish_plan(sample_plan(fc.references.active, fc.t))
 
-    def link_health(self, fc: FlightComputer) -> dict:
+    def link_health(self, fc: FlightComputer, now: float) -> dict:
         """The plant link now: the last second's states, loss, reordering, duplicates and
-        ages, and in real time the prediction horizon and the clock's delays."""
-        out = self.health.snapshot()
+        ages, and in real time the prediction horizon and the clock's delays. Taken again
+        every `HEALTH_S` (its percentiles cost ≈ 40 µs, and a second's figures move
+        little in a tenth)."""
+        if now >= self._next_health:
+            self._next_health = now + HEALTH_S
+            self._health = self.health.snapshot()
+            if self.realtime and self.clock.ready:
+                self._health["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
+        out = dict(self._health)
         if self.realtime and self.clock.ready:
-            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
             out["horizon_ms"] = round(fc.horizon() * 1e3, 2)  # simulated
         return out
 
@@ -161,7 +184,7 @@ class Outbox:
         critical in failsafe); then what the links' signing has to say."""
         if not force and now < self.next_heartbeat:
             return
-        self.next_heartbeat = now + HEARTBEAT_S
+        self.next_heartbeat = next_on_grid(now, HEARTBEAT_S, self.phase)
         m2 = wire.mavlink2
         commander = fc.commander
         armed = commander.armed and not failsafe
@@ -187,7 +210,7 @@ class Outbox:
         `link_recovered` status events (and a line on stderr) when it crosses the limits."""
         if now < self._next_link_status or fc.estimate is None:
             return
-        self._next_link_status = now + LINK_STATUS_S
+        self._next_link_status = next_on_grid(now, LINK_STATUS_S, self.phase)
         h = self.health.snapshot()
         age = h.get("age_p99_ms", 0.0)
         if self.station is not None:
