@@ -101,7 +101,9 @@ OnCommand = Callable[[str, object, Callable[[bool, str | None], None]], None]
 class FleetWatch:
     """The fleet's states and plans (quadctl/*/state, /plan), each decoded once: a state
     stored once in the position table every monitor of this process reads (a
-    `SeparationMonitor` per vehicle; each skips its own), a plan given to each."""
+    `SeparationMonitor` per vehicle; each skips its own), a plan given to each. The
+    states of this process's own vehicles are not heard back through zenoh: each vehicle
+    puts its position in the table as it publishes it (`SeparationMonitor.own_position`)."""
 
     def __init__(self, session: zenoh.Session, monitors: list):
         self.monitors = monitors
@@ -110,7 +112,9 @@ class FleetWatch:
             monitor.positions = self.positions
         self.bad_payloads = 0
         self._entities = [
-            session.declare_subscriber(schemas.FLEET_STATES, self._on_state),
+            session.declare_subscriber(
+                schemas.FLEET_STATES, self._on_state, allowed_origin=zenoh.Locality.REMOTE
+            ),
             session.declare_subscriber(schemas.FLEET_PLANS, self._on_plan),
         ]
 

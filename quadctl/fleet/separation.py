@@ -91,6 +91,11 @@ class SeparationMonitor:
         if name != self.own:
             self.positions.observe(name, position)
 
+    def own_position(self, position: Sequence[float]) -> None:
+        """The own vehicle's position as published: for the other monitors of a process
+        flying several vehicles, which share its table."""
+        self.positions.observe(self.own, position)
+
     def plan(self, name: str, samples: list[Sample]) -> None:
         if name == self.own or not samples:
             return

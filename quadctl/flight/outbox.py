@@ -148,6 +148,7 @@ class Outbox:
                 fc.law.sliding(out) if fc.law_running else None,
             )
         )
+        monitor.own_position(p)
         for other, distance in monitor.crossings(p):
             text = f"within {distance:.2f} m of {other} (separation {monitor.threshold:g} m)"
             self.say(f"separation: {text}")

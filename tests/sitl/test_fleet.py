@@ -217,6 +217,8 @@ def test_separation_events_conflicting_plans_and_a_router_restart(daemons, tmp_p
         watcher = Client(endpoint, vehicle="uav1")
         assert send(endpoint, "uav2", 3, 0, 2).returncode == 0  # up from its grid point
         time.sleep(1.5)  # its plan published
+        mate = watcher.latest_state()  # its fleet-mate, flown by the same process
+        assert mate["nearest"]["vehicle"] == "uav2", mate.get("nearest")
         refused = send(endpoint, "uav1", 3, 0.5, 2)
         assert refused.returncode == 1 and "uav2" in refused.stderr, refused.stderr
         assert "t = " in refused.stderr
