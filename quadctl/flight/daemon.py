@@ -59,7 +59,7 @@ from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.gcs import GcsServer, ParameterStore
 from quadctl.flight.intake import Kind, PlantIntake, Verdict
 from quadctl.flight.link_clock import LinkClock, LinkHealth, RecentSamples
-from quadctl.flight.outbox import Outbox, next_on_grid
+from quadctl.flight.outbox import STATE_HZ, Outbox, next_on_grid
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
@@ -70,7 +70,9 @@ FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 FAILSAFES_KEPT = 100  # the report names the first this many
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 PUBLISH_SLACK_S = 4e-4  # a fleet's loop publishes held zenoh states with this much time free
-HOLD_MAX_S = 0.04  # or once they have waited this long (two periods of the zenoh state)
+# or once they have waited one period of the zenoh state: a busy fleet's states then still
+# go out at least every two periods, 25 Hz (the SPEC asks for 20 at the least)
+HOLD_MAX_S = 1.0 / STATE_HZ
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most

@@ -14,7 +14,7 @@ import pytest
 
 from quadctl.flight.daemon import HOLD_MAX_S, PUBLISH_SLACK_S, publish_held
 from quadctl.flight.link_clock import LinkClock, LinkHealth
-from quadctl.flight.outbox import HEALTH_S, Outbox, next_on_grid
+from quadctl.flight.outbox import HEALTH_S, STATE_HZ, Outbox, next_on_grid
 
 DT = 0.002
 
@@ -77,3 +77,23 @@ def test_the_link_health_a_state_carries_is_taken_again_every_health_period():
     fresh = outbox.link_health(None, wall + HEALTH_S)
     assert fresh["loss"] > 0 and first["loss"] == 0
     assert math.isfinite(fresh["states_per_s"])
+
+
+def test_a_fleet_too_busy_for_slack_still_publishes_each_state_at_20_hz_or_more():
+    """Every period a command is due at once (no slack ever): the states go out when held
+    HOLD_MAX_S, and the next is due on the grid after that (the SPEC: at least 20 Hz)."""
+    now = 0.0
+    vehicle = HeldState(due=0.0, held_since=None)
+    next_state, sent = 0.0, []
+    for k in range(5000):  # 10 s of 2 ms periods
+        now = k * DT
+        vehicle.due = now  # always busy
+        if now >= next_state and vehicle.held_since is None:
+            vehicle.held_since = now  # the step's state, due: held
+        publish_held([vehicle], lambda now=now: now)
+        if vehicle.published_at is not None:
+            sent.append(vehicle.published_at)
+            next_state = next_on_grid(vehicle.published_at, 1.0 / STATE_HZ, 0.3)
+            vehicle.published_at = None
+    gaps = [b - a for a, b in itertools.pairwise(sent)]
+    assert len(sent) > 200 and max(gaps) <= 1 / 20 + 1e-9
