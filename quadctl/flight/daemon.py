@@ -70,6 +70,7 @@ FAILSAFE_S = 0.1  # wall-clock seconds without a new state
 FAILSAFES_KEPT = 100  # the report names the first this many
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 PUBLISH_SLACK_S = 4e-4  # a fleet's loop publishes held zenoh states with this much time free
+PLAN_SLACK_S = 1.5e-3  # and one that carries the plan with this much
 # or once they have waited one period of the zenoh state: a busy fleet's states then still
 # go out at least every two periods, 25 Hz (the SPEC asks for 20 at the least)
 HOLD_MAX_S = 1.0 / STATE_HZ
@@ -172,7 +173,6 @@ class ControllerDaemon:
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
         # a fleet's loop publishes the zenoh states when nothing is due (`publish_held`)
         self.hold_publications = False
-        self._unpublished: tuple | None = None  # (state, reference, output, since)
 
     def _gcs_services(self) -> tuple[GcsServer | None, wire.Decoder | None]:
         """The GCS link's services and decoder (None, None without a GCS link); the link is
@@ -343,10 +343,9 @@ class ControllerDaemon:
             self.progress(min(flown, duration), duration)
         if duration is not None and flown >= duration - 0.5 * self.dt:
             self.finished = True
-        if outbox.state_due(now):  # the newest state: a fleet's loop may hold it back
-            self._unpublished = (state, fc.reference, out, now)
-            if not self.hold_publications:
-                self.publish(now)
+        outbox.offer_state(state, fc.reference, out, now)  # a fleet's loop may hold it
+        if not self.hold_publications:
+            outbox.publish_held(fc, now)
         live = self.live
         if live is not None and live.due(now):
             live.publish(now, state, fc.reference, out)
@@ -354,14 +353,15 @@ class ControllerDaemon:
     @property
     def held_since(self) -> float | None:
         """Since when a zenoh state has waited to be published (`hold_publications`)."""
-        return None if self._unpublished is None else self._unpublished[3]
+        return self.outbox.held_since
+
+    def slack_needed(self, now: float) -> float:
+        """The free time its held state's publication needs (`publish_held`)."""
+        return PLAN_SLACK_S if self.outbox.plan_due(now) else PUBLISH_SLACK_S
 
     def publish(self, now: float) -> None:
-        """The zenoh state due, if it has not gone out yet."""
-        held = self._unpublished
-        if held is not None:
-            self._unpublished = None
-            self.outbox.publish_state(self.fc, held[0], held[1], held[2], now)
+        """The zenoh state held, if any, published now."""
+        self.outbox.publish_held(self.fc, now)
 
     # --- the ground station -----------------------------------------------------------
 
@@ -398,6 +398,7 @@ class ControllerDaemon:
         )
         old, self.fc = self.fc, self._new_flight(self.fc.vehicle, self.fc.gains)
         old.close()
+        self.outbox.restart()
         self.failsafe = False  # the new flight starts with this state
         self.recorder.close()
         self.recorder = self._new_recorder()
@@ -624,7 +625,8 @@ class ControllerDaemon:
 
 def publish_held(daemons: list[ControllerDaemon], clock: Callable[[], float]) -> None:
     """A fleet's held zenoh states, one after another while nothing is due within
-    `PUBLISH_SLACK_S`, and any held `HOLD_MAX_S` regardless. Each costs ≈ 0.2 ms (its
+    `PUBLISH_SLACK_S` (`PLAN_SLACK_S` for one with the plan), and any held `HOLD_MAX_S`
+    regardless. Each costs ≈ 0.2 ms (its
     plan once a second ≈ 1 ms): published at once they held up the vehicles whose
     commands came next, past their periods."""
     soonest = min((d.due for d in daemons), default=math.inf)
@@ -633,7 +635,7 @@ def publish_held(daemons: list[ControllerDaemon], clock: Callable[[], float]) ->
         if since is None:
             continue
         now = clock()
-        if soonest - now >= PUBLISH_SLACK_S or now - since >= HOLD_MAX_S:
+        if soonest - now >= daemon.slack_needed(now) or now - since >= HOLD_MAX_S:
             daemon.publish(now)
 
 

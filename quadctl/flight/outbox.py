@@ -71,6 +71,7 @@ class Outbox:
         self._link_degraded = False
         self._health: dict = {}
         self._next_health = 0.0
+        self._held: tuple | None = None  # (state, reference, output, since)
         self.phase = 0.0  # where in each period its periodic messages fall, in [0, 1)
 
     def say(self, text: str) -> None:
@@ -119,16 +120,42 @@ class Outbox:
                 self.to_gcs(self.station.statustext(f"{what}: {text}"))
             self.status(what, reason=text)
 
-    def state_due(self, now: float) -> bool:
-        """With zenoh: a state is due (`STATE_HZ`)."""
-        return self.zenoh is not None and now >= self._next_state_pub
+    def offer_state(
+        self, state: VehicleState, ref: Reference, out: ControlOutput, now: float
+    ) -> None:
+        """A step's state: held for `publish_held` when a zenoh state is due (`STATE_HZ`).
+        A newer one replaces it; its wait counts from the first held."""
+        if self.zenoh is None or now < self._next_state_pub:
+            return
+        since = now if self._held is None else self._held[3]
+        self._held = (state, ref, out, since)
+
+    @property
+    def held_since(self) -> float | None:
+        """Since when a state has waited to be published; None if none waits."""
+        return None if self._held is None else self._held[3]
+
+    def plan_due(self, now: float) -> bool:
+        """The next publication carries the plan too (≈ 1 ms instead of ≈ 0.2)."""
+        return now >= self._next_plan_pub
+
+    def publish_held(self, fc: FlightComputer, now: float) -> None:
+        """The held state, if any, published now (`publish_state`)."""
+        held, self._held = self._held, None
+        if held is not None:
+            self.publish_state(fc, held[0], held[1], held[2], now)
+
+    def restart(self) -> None:
+        """A new flight (the plant restarted): no state held, the link health taken anew."""
+        self._held = None
+        self._next_health = 0.0
 
     def publish_state(
         self, fc: FlightComputer, state: VehicleState, ref: Reference, out: ControlOutput,
         now: float,
     ) -> None:  # fmt: skip
-        """When due (`state_due`): the state (with its reference, the link's health and the
-        nearest vehicle), the separations crossed, and the plan when due."""
+        """The state (with its reference, the link's health and the nearest vehicle), the
+        separations crossed, and the plan when due."""
         link = self.zenoh
         self._next_state_pub = next_on_grid(now, 1.0 / STATE_HZ, self.phase)
         p, pd = state.position, ref.position
@@ -170,10 +197,9 @@ class Outbox:
         if now >= self._next_health:
             self._next_health = now + HEALTH_S
             self._health = self.health.snapshot()
-            if self.realtime and self.clock.ready:
-                self._health["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
         out = dict(self._health)
         if self.realtime and self.clock.ready:
+            out["uplink_ms"] = round(self.clock.uplink * 1e3, 2)  # wall clock
             out["horizon_ms"] = round(fc.horizon() * 1e3, 2)  # simulated
         return out
 

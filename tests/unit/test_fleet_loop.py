@@ -12,9 +12,12 @@ from dataclasses import dataclass
 
 import pytest
 
-from quadctl.flight.daemon import HOLD_MAX_S, PUBLISH_SLACK_S, publish_held
+from bridge import schemas
+from quadctl.fleet.separation import SeparationMonitor
+from quadctl.flight.daemon import HOLD_MAX_S, PLAN_SLACK_S, PUBLISH_SLACK_S, publish_held
 from quadctl.flight.link_clock import LinkClock, LinkHealth
-from quadctl.flight.outbox import HEALTH_S, STATE_HZ, Outbox, next_on_grid
+from quadctl.flight.outbox import HEALTH_S, Outbox, next_on_grid
+from quadctl.state import ZERO3, ControlOutput, Reference, VehicleState
 
 DT = 0.002
 
@@ -39,6 +42,10 @@ class HeldState:
     due: float
     held_since: float | None
     published_at: float | None = None
+    plan: bool = False  # its next publication carries the plan
+
+    def slack_needed(self, now: float) -> float:
+        return PLAN_SLACK_S if self.plan else PUBLISH_SLACK_S
 
     def publish(self, now: float) -> None:
         self.published_at, self.held_since = now, None
@@ -53,6 +60,9 @@ def test_a_fleet_publishes_its_held_states_when_nothing_is_due_soon():
     idle = [HeldState(now + 2 * PUBLISH_SLACK_S, now - 0.001), HeldState(now + 1.0, None)]
     publish_held(idle, clock)
     assert idle[0].published_at == now and idle[1].published_at is None
+    with_plan = [HeldState(now + 2 * PUBLISH_SLACK_S, now - 0.001, plan=True)]
+    publish_held(with_plan, clock)  # its plan (≈ 1 ms) would not fit: it waits
+    assert with_plan[0].published_at is None
 
 
 def test_a_held_state_goes_out_after_waiting_its_longest_even_when_busy():
@@ -79,21 +89,75 @@ def test_the_link_health_a_state_carries_is_taken_again_every_health_period():
     assert math.isfinite(fresh["states_per_s"])
 
 
+class ZenohLink:
+    """What the outbox publishes to: the states' payloads, kept."""
+
+    def __init__(self):
+        self.states: list[dict] = []
+
+    def publish_state(self, payload: bytes) -> None:
+        self.states.append(schemas.decode_state(payload))
+
+    def publish_status(self, event: str, **fields) -> None:
+        pass
+
+
+class Flight:
+    """The flight computer as a state's publication reads it (no law running, no plan)."""
+
+    mode, law_running, references = "hover", False, None
+
+
+def fleet_outbox(phase: float = 0.0) -> Outbox:
+    outbox = Outbox("t", None, None, None, None, None, SeparationMonitor("uav1"),
+                    LinkHealth(DT), LinkClock(DT), False)  # fmt: skip
+    outbox.zenoh, outbox.phase = ZenohLink(), phase
+    return outbox
+
+
+def step_at(t: float) -> tuple[VehicleState, Reference, ControlOutput]:
+    state = VehicleState(t, (t, 0.0, 1.0), ZERO3, ZERO3, ZERO3)
+    return state, Reference((t, 0.0, 2.0)), ControlOutput((600.0,) * 4, 0.0, ZERO3, ZERO3, False)
+
+
+def test_a_held_state_is_the_newest_and_waits_from_the_first_held():
+    outbox = fleet_outbox()
+    for k in range(5):  # five steps while a state is due and held
+        outbox.offer_state(*step_at(k * DT), 1.0 + k * DT)
+    assert outbox.held_since == 1.0
+    outbox.publish_held(Flight(), 1.01)
+    (sent,) = outbox.zenoh.states
+    assert sent["t"] == pytest.approx(4 * DT) and sent["setpoint"][0] == pytest.approx(4 * DT)
+    assert outbox.held_since is None
+    outbox.offer_state(*step_at(0.02), 1.011)  # not due again before the next grid point
+    assert outbox.held_since is None
+
+
+def test_a_restarted_plant_drops_the_held_state():
+    outbox = fleet_outbox()
+    outbox.offer_state(*step_at(0.0), 1.0)
+    outbox.restart()
+    outbox.publish_held(Flight(), 1.001)
+    assert outbox.held_since is None and outbox.zenoh.states == []
+
+
 def test_a_fleet_too_busy_for_slack_still_publishes_each_state_at_20_hz_or_more():
-    """Every period a command is due at once (no slack ever): the states go out when held
-    HOLD_MAX_S, and the next is due on the grid after that (the SPEC: at least 20 Hz)."""
-    now = 0.0
-    vehicle = HeldState(due=0.0, held_since=None)
-    next_state, sent = 0.0, []
+    """Every period a command is due at once (no slack ever): each state goes out once
+    held HOLD_MAX_S, the next is due on the grid after that (the SPEC: at least 20 Hz)."""
+    outbox = fleet_outbox(phase=0.3)
+
+    class Busy:  # a daemon of the fleet, as `publish_held` sees it
+        due = 0.0
+        held_since = property(lambda self: outbox.held_since)
+        slack_needed = staticmethod(lambda now: PUBLISH_SLACK_S)
+        publish = staticmethod(lambda now: outbox.publish_held(Flight(), now))
+
+    vehicle = Busy()
     for k in range(5000):  # 10 s of 2 ms periods
-        now = k * DT
-        vehicle.due = now  # always busy
-        if now >= next_state and vehicle.held_since is None:
-            vehicle.held_since = now  # the step's state, due: held
+        now = 100.0 + k * DT
+        vehicle.due = now  # a command due at once: no slack
+        outbox.offer_state(*step_at(k * DT), now)
         publish_held([vehicle], lambda now=now: now)
-        if vehicle.published_at is not None:
-            sent.append(vehicle.published_at)
-            next_state = next_on_grid(vehicle.published_at, 1.0 / STATE_HZ, 0.3)
-            vehicle.published_at = None
+    sent = [s["t"] for s in outbox.zenoh.states]
     gaps = [b - a for a, b in itertools.pairwise(sent)]
     assert len(sent) > 200 and max(gaps) <= 1 / 20 + 1e-9
