@@ -28,6 +28,7 @@ import math
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import foxglove
@@ -48,7 +49,7 @@ from foxglove.messages import (
 from bridge.frames import euler_to_quaternion
 from quadctl.metrics import MetricsStream
 from quadctl.params import LIVE_HZ
-from quadctl.processes import die_with_parent, release_free_memory
+from quadctl.processes import die_with_parent, release_free_memory, run_when_idle
 from quadctl.record import (
     META_SUFFIX,
     RECORD_FILE,
@@ -278,6 +279,7 @@ class LiveChannels:
 
 FOLLOW_S = 1.0  # a follower reads the new blocks, and closes an MCAP chunk, this often
 TRIM_POLLS = 60  # and gives the C heap's free pages back every this many polls
+CATCH_UP_S = 1.0  # a follower whose poll came this much late catches up at normal priority
 
 
 class FlightFollower:
@@ -343,12 +345,25 @@ class FlightFollower:
         return self._mcap.close(metrics, run)
 
     def follow(self, stop: threading.Event) -> threading.Thread:
-        """Poll every `FOLLOW_S` in a thread until `stop` is set (then `finish`)."""
+        """Poll every `FOLLOW_S` in a thread until `stop` is set (then `finish`). The thread
+        runs when a core is idle (`run_when_idle`): a real-time fleet's controller then
+        never waits for it (20 vehicles: 64 % of the periods commanded with the followers
+        at normal priority, 83 % so). A poll `CATCH_UP_S` late (the machine has had no
+        idle core) is made at normal priority, so the logs never fall far behind and a
+        stop never waits for a long backlog."""
 
         def run() -> None:
-            polls = 0
-            while not stop.wait(FOLLOW_S):
+            polls, idle = 0, run_when_idle(True)
+            due = time.monotonic() + FOLLOW_S
+            while not stop.wait(max(0.0, due - time.monotonic())):
+                late = time.monotonic() - due > CATCH_UP_S
+                if late and idle:  # no idle core for a while: catch up at normal priority
+                    run_when_idle(False)
+                    idle = False
+                elif not late and not idle:
+                    idle = run_when_idle(True)
                 self.poll()
+                due = time.monotonic() + FOLLOW_S
                 polls += 1
                 if polls % TRIM_POLLS == 0:
                     release_free_memory()

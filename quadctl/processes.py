@@ -59,6 +59,18 @@ def ignore_stop_signals() -> None:
     gc.freeze()
 
 
+def run_when_idle(idle: bool = True) -> bool:
+    """The calling thread under SCHED_IDLE (`idle`: it gets a core only when nothing else
+    wants it, and a waking real-time plant or controller takes the core from it at once)
+    or back under SCHED_OTHER. False where Linux's scheduling classes are not available."""
+    policy = os.SCHED_IDLE if idle else os.SCHED_OTHER
+    try:
+        os.sched_setscheduler(0, policy, os.sched_param(0))
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
 def release_free_memory() -> None:
     """Give the C heap's free pages back to the system (glibc's `malloc_trim`; nothing
     elsewhere). A long flight's logging frees as much as it allocates, but the freed

@@ -5,14 +5,17 @@ system."""
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
 
 from quadctl.cli.main import main
-from quadctl.processes import release_free_memory
+from quadctl.processes import release_free_memory, run_when_idle
 
 
 def test_a_finished_command_ignores_stop_signals(capsys):
@@ -44,3 +47,56 @@ def test_free_memory_scattered_among_live_blocks_goes_back_to_the_system():
     release_free_memory()
     assert before - _rss_mb() > 100, "the freed blocks were not given back"
     assert all(float(b[0]) == 1.0 for b in kept)
+
+
+def test_a_thread_runs_when_idle_and_comes_back_to_normal_priority():
+    seen = []
+
+    def body():
+        seen.append((run_when_idle(True), os.sched_getscheduler(0)))
+        seen.append((run_when_idle(False), os.sched_getscheduler(0)))
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    thread.join(5)
+    assert seen == [(True, os.SCHED_IDLE), (True, os.SCHED_OTHER)]
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's thread untouched
+
+
+def test_a_log_follower_follows_on_an_idle_core(tmp_path):
+    from quadctl.flight_log import FlightFollower
+
+    stop = threading.Event()
+    thread = FlightFollower(tmp_path).follow(stop)
+    try:
+        deadline = time.monotonic() + 5
+        while os.sched_getscheduler(thread.native_id) != os.SCHED_IDLE:
+            assert time.monotonic() < deadline, "the follower never went idle"
+            time.sleep(0.01)
+    finally:
+        stop.set()
+        thread.join(5)
+    assert not thread.is_alive()
+
+
+def test_a_starved_log_follower_catches_up_at_normal_priority(tmp_path, monkeypatch):
+    """Its wait ends a while after its poll was due (no idle core): the poll is made at
+    normal priority; the next, on time, on an idle core again."""
+    from quadctl import flight_log
+
+    monkeypatch.setattr(flight_log, "FOLLOW_S", 0.01)
+    monkeypatch.setattr(flight_log, "CATCH_UP_S", 0.05)
+    follower = flight_log.FlightFollower(tmp_path)
+    policies = []
+    monkeypatch.setattr(follower, "poll", lambda: policies.append(os.sched_getscheduler(0)))
+
+    class Starving:  # the thread's waits: one returns 0.2 s late, the third stops it
+        waits = 0
+
+        def wait(self, timeout: float) -> bool:
+            self.waits += 1
+            time.sleep(timeout + (0.2 if self.waits == 1 else 0.0))
+            return self.waits >= 3
+
+    follower.follow(Starving()).join(5)
+    assert policies == [os.SCHED_OTHER, os.SCHED_IDLE]
