@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import io
 import os
 import signal
 import subprocess
@@ -69,6 +70,15 @@ def run_when_idle(idle: bool = True) -> bool:
     except (AttributeError, OSError):
         return False
     return True
+
+
+def whole_lines_on_stderr() -> None:
+    """stderr writes each line whole, in one write. The daemons of one `up` share its
+    stderr, and under PYTHONUNBUFFERED (write-through) `print` wrote a line's text and
+    its newline apart: another process's line could land between them (seen on a fresh
+    clone: the controller's summary and the plant's run together on one line)."""
+    if isinstance(sys.stderr, io.TextIOWrapper):
+        sys.stderr.reconfigure(write_through=False, line_buffering=True)
 
 
 def release_free_memory() -> None:

@@ -113,9 +113,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from bridge.zenoh_link import ZenohConfigError
-    from quadctl.processes import die_with_parent, ignore_stop_signals
+    from quadctl.processes import die_with_parent, ignore_stop_signals, whole_lines_on_stderr
 
     die_with_parent()
+    whole_lines_on_stderr()
 
     parser = build_parser()
     args = parser.parse_args(argv)

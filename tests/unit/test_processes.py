@@ -6,7 +6,9 @@ system."""
 from __future__ import annotations
 
 import os
+import select
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -100,3 +102,32 @@ def test_a_starved_log_follower_catches_up_at_normal_priority(tmp_path, monkeypa
 
     follower.follow(Starving()).join(5)
     assert policies == [os.SCHED_OTHER, os.SCHED_IDLE]
+
+
+WRITER = """
+import sys, time
+from quadctl.processes import whole_lines_on_stderr
+if sys.argv[1] == "whole":
+    whole_lines_on_stderr()
+print("half a line", end="", file=sys.stderr)
+print("ready", flush=True)
+time.sleep(0.5)
+print(" and its end", file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("whole", [True, False])
+def test_a_line_reaches_stderr_whole_even_unbuffered(whole):
+    """Under PYTHONUNBUFFERED, nothing of a line is written before its end (another
+    process sharing the stream cannot land in its middle); without the setting it is."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, "whole" if whole else "as is"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)  # fmt: skip
+    try:
+        assert proc.stdout.readline() == b"ready\n"
+        early = select.select([proc.stderr], [], [], 0.2)[0]
+        assert bool(early) is not whole  # the half line is out already only without it
+        assert proc.stderr.read() == b"half a line and its end\n"
+    finally:
+        proc.kill()
+        proc.wait(5)
