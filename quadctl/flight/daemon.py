@@ -626,9 +626,8 @@ class ControllerDaemon:
 def publish_held(daemons: list[ControllerDaemon], clock: Callable[[], float]) -> None:
     """A fleet's held zenoh states, one after another while nothing is due within
     `PUBLISH_SLACK_S` (`PLAN_SLACK_S` for one with the plan), and any held `HOLD_MAX_S`
-    regardless. Each costs ≈ 0.2 ms (its
-    plan once a second ≈ 1 ms): published at once they held up the vehicles whose
-    commands came next, past their periods."""
+    regardless. Each costs ≈ 0.2 ms (with its plan, once a second, ≈ 1 ms): published at
+    once, they held up the vehicles whose commands came next, past their periods."""
     soonest = min((d.due for d in daemons), default=math.inf)
     for daemon in daemons:
         since = daemon.held_since
