@@ -57,6 +57,7 @@ from bridge.wire_kernels import StateEncoder
 from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import Quadrotor
 from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
+from quadctl.processes import settle_heap
 from quadctl.record import TruthRecorder
 from quadctl.state import ZERO3, Vec3
 
@@ -549,6 +550,7 @@ class PlantDaemon:
             flush=True,
         )
         try:
+            settle_heap()
             if self._wait_for_controllers():
                 self._started = time.perf_counter()
                 if cfg.realtime:

@@ -81,6 +81,17 @@ def whole_lines_on_stderr() -> None:
         sys.stderr.reconfigure(write_through=False, line_buffering=True)
 
 
+def settle_heap() -> None:
+    """Collect once, then freeze what survives (`gc.freeze`): a daemon calls it before its
+    loop. The start-up's objects — imports, compiled kernels, the daemons themselves — are
+    then out of the collector's reach, so its first full collection (25–95 ms here, on
+    allocations counted since start-up) does not land in the flight's first second, where
+    it stopped every vehicle of a fleet for that long (10 vehicles: 45–94 periods lost
+    each in the first second, 1–22 with this)."""
+    gc.collect()
+    gc.freeze()
+
+
 def release_free_memory() -> None:
     """Give the C heap's free pages back to the system (glibc's `malloc_trim`; nothing
     elsewhere). A long flight's logging frees as much as it allocates, but the freed

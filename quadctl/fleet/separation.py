@@ -31,15 +31,30 @@ Sample = tuple[float, float, float, float]  # t, x, y, z
 def sample_plan(trajectory, t0: float, step: float = PLAN_STEP_S) -> list[Sample]:
     """`trajectory` (anything with sample(t) → Reference) from t0 for `PLAN_HORIZON_S` or
     to its end, every `step` s."""
-    end = getattr(trajectory, "end_time", None)
-    stop = t0 + PLAN_HORIZON_S if end is None else min(end, t0 + PLAN_HORIZON_S)
-    n = max(1, math.floor((stop - t0) / step) + 1)
-    out = []
-    for k in range(n):
-        t = t0 + k * step
-        p = trajectory.sample(t).position
-        out.append((t, p[0], p[1], p[2]))
-    return out
+    return PlanSamples(trajectory, t0, step).window(t0)
+
+
+class PlanSamples:
+    """One trajectory's plan on the grid t_start + k·step, each sample computed once:
+    `window(t0)` is the plan from the sample at or before t0 for `PLAN_HORIZON_S` or to
+    the trajectory's end. A controller republishes its plan every second: the samples it
+    took the second before are not taken again."""
+
+    def __init__(self, trajectory, t_start: float, step: float = PLAN_STEP_S):
+        self.trajectory, self.start, self.step = trajectory, t_start, step
+        self._samples: list[Sample] = []
+
+    def window(self, t0: float) -> list[Sample]:
+        start, step, samples = self.start, self.step, self._samples
+        end = getattr(self.trajectory, "end_time", None)
+        stop = t0 + PLAN_HORIZON_S if end is None else min(end, t0 + PLAN_HORIZON_S)
+        first = max(0, math.floor((t0 - start) / step + 1e-9))
+        last = max(first, math.floor((stop - start) / step + 1e-9))
+        while len(samples) <= last:
+            t = start + len(samples) * step
+            p = self.trajectory.sample(t).position
+            samples.append((t, p[0], p[1], p[2]))
+        return samples[first : last + 1]
 
 
 def _at(samples: list[Sample], times: list[float], t: float) -> Vec3:

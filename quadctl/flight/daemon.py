@@ -63,6 +63,7 @@ from quadctl.flight.outbox import STATE_HZ, Outbox, next_on_grid
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
+from quadctl.processes import settle_heap
 from quadctl.record import Recorder, columns_of
 from quadctl.state import ControlOutput, VehicleState
 
@@ -474,6 +475,7 @@ class ControllerDaemon:
             self.start()
             if self.zenoh is not None:
                 watch = FleetWatch(self.zenoh_session, [self.monitor])
+            settle_heap()
             while self.running(clock()):
                 plant.timeout = min(RECV_TIMEOUT_S, max(0.0, self.due - clock()))
                 data = plant.recv()
@@ -667,6 +669,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
             active.append(daemon)
         if session is not None:
             watch = FleetWatch(session, [d.monitor for d in daemons])
+        settle_heap()
         while active:
             now = clock()
             wait = min(d.due for d in active) - now

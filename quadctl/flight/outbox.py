@@ -23,7 +23,7 @@ from bridge import schemas
 from bridge.link import Link, TlogWriter
 from bridge.zenoh_link import ControllerLink
 from quadctl.commands import Event
-from quadctl.fleet.separation import SeparationMonitor, sample_plan
+from quadctl.fleet.separation import PlanSamples, SeparationMonitor
 from quadctl.flight.computer import FlightComputer
 from quadctl.flight.gcs import GcsServer, telemetry
 from quadctl.flight.link_clock import LinkClock, LinkHealth
@@ -72,6 +72,7 @@ class Outbox:
         self._health: dict = {}
         self._next_health = 0.0
         self._held: tuple | None = None  # (state, reference, output, since)
+        self._plan: PlanSamples | None = None  # the active trajectory's, as published
         self.phase = 0.0  # where in each period its periodic messages fall, in [0, 1)
 
     def say(self, text: str) -> None:
@@ -148,6 +149,7 @@ class Outbox:
     def restart(self) -> None:
         """A new flight (the plant restarted): no state held, the link health taken anew."""
         self._held = None
+        self._plan = None
         self._next_health = 0.0
 
     def publish_state(
@@ -187,7 +189,10 @@ class Outbox:
         """The reference from now on, sampled, for the fleet's separation check; again
         every `PLAN_S` (a vehicle that joins later hears it too)."""
         self._next_plan_pub = now + PLAN_S
-        self.zenoh.publish_plan(sample_plan(fc.references.active, fc.t))
+        active = fc.references.active
+        if self._plan is None or self._plan.trajectory is not active:
+            self._plan = PlanSamples(active, fc.t)
+        self.zenoh.publish_plan(self._plan.window(fc.t))
 
     def link_health(self, fc: FlightComputer, now: float) -> dict:
         """The plant link now: the last second's states, loss, reordering, duplicates and

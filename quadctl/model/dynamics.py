@@ -416,6 +416,26 @@ def _py_derivative(x, wrench, d_inner, d_outer, P):
     return (o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9], o[10], o[11])
 
 
+@njit(_F3(_F12, _F4, _VEC), cache=True)
+def _py_acceleration(x, omega_cmd, P):
+    o = derivative(x, wrench(clip(omega_cmd, P), P), ZERO3, ZERO3, P)
+    return (o[9], o[10], o[11])
+
+
+@njit(_F12(_VEC, _F12, _F4, float64[:, ::1], _F3), cache=True)
+def _py_run_from(buf, x, omega, commands, d_outer):
+    for i in range(STATE_SIZE):
+        buf[_B_X + i] = x[i]
+    for i in range(4):
+        buf[_B_OMEGA + i] = omega[i]
+    buf[_B_D_INNER : _B_D_OUTER + 3] = 0.0
+    buf[_B_SUPPORT : _B_SUPPORT + 3] = 0.0
+    o1, o2, o3 = d_outer
+    _py_run(buf, commands, 0.0, 0.0, 0.0, o1, o2, o3)
+    s = buf[_B_X : _B_X + STATE_SIZE]
+    return (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11])
+
+
 def _floats(v) -> tuple:
     return v if type(v) is tuple else tuple(v)
 
@@ -510,6 +530,11 @@ class Quadrotor:
             _py_derivative(_floats(x), _floats(wrench), _floats(d_inner), _floats(d_outer), self.P)
         )
 
+    def acceleration(self, x, omega_cmd) -> Vec3:
+        """v̇ of eqs. (1c)–(1d) at state x under motor command ω_cmd (clipped as `step`
+        clips it), no disturbance: `derivative`'s last three, in one kernel call."""
+        return _py_acceleration(_floats(x), _floats(omega_cmd), self.P)
+
     def step(self, omega_cmd, d_inner: Vec3 = ZERO3, d_outer: Vec3 = ZERO3) -> None:
         """Advance one control period under motor command ω_cmd and disturbances."""
         w1, w2, w3, w4 = omega_cmd
@@ -526,6 +551,15 @@ class Quadrotor:
         _py_run(self._buf, omega_cmds, i1, i2, i3, o1, o2, o3)
         for _ in range(len(omega_cmds)):  # as n steps would
             self.t += self.dt
+
+    def run_from(self, x, omega, omega_cmds: np.ndarray, d_outer: Vec3 = ZERO3) -> tuple:
+        """`reset(x, omega)`, then `run(omega_cmds, ZERO3, d_outer)`, in one kernel call:
+        the state X after (a tuple)."""
+        out = _py_run_from(self._buf, _floats(x), _floats(omega), omega_cmds, _floats(d_outer))
+        self.t = 0.0
+        for _ in range(len(omega_cmds)):  # as run would
+            self.t += self.dt
+        return out
 
     def specific_force(self) -> Vec3:
         """What an accelerometer reads now, body FLU (m/s²): `specific_force_into` at the

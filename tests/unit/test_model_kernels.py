@@ -192,6 +192,24 @@ def test_the_kernel_step_is_the_shell_step(time_constant, substeps):
     assert touched and x[8] == 0.0  # it landed
 
 
+def test_the_one_call_shortcuts_are_the_steps_they_stand_for():
+    """`acceleration` is `derivative`'s v̇ under the clipped command, and `run_from` is
+    `reset` then `run`, bit for bit (the predictor and the estimator use them)."""
+    veh = load_vehicle()
+    model, other = Quadrotor(veh, DT), Quadrotor(veh, DT)
+    x = (0.1, -0.05, 0.4, 0.3, -0.2, 0.1, 1.0, 2.0, 0.3, 0.4, -0.2, 0.5)
+    omega = (300.0, 2000.0, 310.0, 0.0)  # one above ω_max: clipped
+    d = model.derivative(x, model.wrench_of(omega), (0.0,) * 3, (0.0,) * 3)
+    assert model.acceleration(x, omega) == (d[9], d[10], d[11])
+    commands = np.array([[420.0, 430.0, 410.0, 425.0], [1200.0, 0.0, 400.0, 400.0]])
+    other.reset(x, omega)
+    other.disturbance_outer = (0.5, 0.0, 0.0)  # left over: reset clears it
+    other.reset(x, omega)
+    other.run(commands, (0.0,) * 3, (0.3, -0.2, 0.1))
+    assert model.run_from(x, omega, commands, (0.3, -0.2, 0.1)) == tuple(other.x)
+    assert model.t == other.t and model.omega == other.omega
+
+
 # Run twice: compiled in this process, and by the interpreter in a child with
 # NUMBA_DISABLE_JIT=1. Flights A and B are compared bit for bit. In flight C the vehicle
 # slides on the ground, where the friction takes |v_xy| = hypot(vx, vy): compiled, that is

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from quadctl.cli.main import main
-from quadctl.processes import release_free_memory, run_when_idle
+from quadctl.processes import release_free_memory, run_when_idle, settle_heap
 
 
 def test_a_finished_command_ignores_stop_signals(capsys):
@@ -49,6 +49,24 @@ def test_free_memory_scattered_among_live_blocks_goes_back_to_the_system():
     release_free_memory()
     assert before - _rss_mb() > 100, "the freed blocks were not given back"
     assert all(float(b[0]) == 1.0 for b in kept)
+
+
+def test_a_settled_heap_leaves_the_start_up_objects_out_of_every_collection():
+    """After `settle_heap` the objects made before it are frozen: a full collection does
+    not look at them (the start-up's garbage is collected first)."""
+    import gc
+
+    kept = [[i] for i in range(20_000)]  # start-up objects, tracked by the collector
+    cycle: list = []
+    cycle.append(cycle)  # start-up garbage: a cycle only a collection frees
+    del cycle
+    try:
+        settle_heap()
+        assert gc.get_freeze_count() >= len(kept)
+        assert len(gc.get_objects()) < 1_000  # what a collection still walks
+        assert gc.collect() == 0  # the cycle went before the freeze
+    finally:
+        gc.unfreeze()
 
 
 def test_a_thread_runs_when_idle_and_comes_back_to_normal_priority():

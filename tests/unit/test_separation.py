@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from bridge import schemas
-from quadctl.fleet.separation import SeparationMonitor, sample_plan
+from quadctl.fleet.separation import PlanSamples, SeparationMonitor, sample_plan
 from quadctl.state import ZERO3, Reference
 from quadctl.trajectory import Helix, Hover, setpoint_trajectory
 
@@ -55,6 +55,36 @@ def test_plans_are_compared_at_the_same_time():
     m.plan("uav2", [(0.0, 0.0, 0.0, 2.0), (1.0, 5.0, 0.0, 2.0), (2.0, 10.0, 0.0, 2.0)])
     assert m.conflict([(0.0, 10.0, 0.0, 2.0), (2.0, 0.0, 0.0, 2.0)]) is None
     assert m.conflict([(1.0, 5.0, 0.5, 2.0)])[0] == "uav2"
+
+
+class _Counted:
+    """A trajectory that counts the times it is sampled."""
+
+    def __init__(self, inner):
+        self.inner, self.calls = inner, 0
+
+    def sample(self, t):
+        self.calls += 1
+        return self.inner.sample(t)
+
+
+def test_a_republished_plan_samples_each_point_once_on_its_grid():
+    helix = _Counted(Helix(0.0))
+    plan = PlanSamples(helix, 2.0)
+    assert plan.window(2.0) == sample_plan(Helix(0.0), 2.0)  # the first: as sampled afresh
+    assert helix.calls == 81
+    later = plan.window(3.1)  # a second on: from the sample at or before it, 20 s ahead
+    assert later[0] == sample_plan(Helix(0.0), 3.0)[0] and later[-1][0] == pytest.approx(23.0)
+    assert later == sample_plan(Helix(0.0), 3.0)
+    assert helix.calls == 81 + 4  # only the samples beyond the first window's end
+    assert schemas.encode_plan(later) == schemas.encode_plan(sample_plan(Helix(0.0), 3.0))
+
+
+def test_plan_payload_is_rounded_json_and_refuses_non_finite():
+    payload = schemas.encode_plan([(0.123456, 1.0, -2.00004, 3e-7)])
+    assert payload == b'{"samples":[[0.1235,1.0,-2.0,0.0]]}'
+    with pytest.raises(ValueError):
+        schemas.encode_plan([(0.0, float("nan"), 0.0, 0.0)])
 
 
 def test_plan_payload_round_trip_and_refusals():
