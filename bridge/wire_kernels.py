@@ -22,6 +22,13 @@ field finite in float32. For any other it returns 0 and the caller encodes in Py
     ltp_to_enu(L, lat_deg, lon_deg, alt_m) -> (inside, e, n, u)
         `LocalTangentPlane.to_geodetic` / `to_enu`; outside the radius `inside` is False
 
+The controller's side reads HIL_STATE the same way: one kernel call for a datagram that
+is a single valid frame, the values `bridge.mavlink`'s decoder and `state_from_hil_state`
+give (tested equal); anything else it leaves to them:
+
+    read_hil_state(frame, L, out) -> taken
+        frame: the datagram (bytes); out: float64[READ_SIZE], written (R_* layout)
+
 numba's cache does not see edits in other modules: after changing bridge.frames or
 quadctl.state, touch this file (the byte-identity tests catch a stale cache).
 """
@@ -51,6 +58,7 @@ mps_to_cmps = njit(cache=True)(frames.mps_to_cmps)
 speed_to_cmps = njit(cache=True)(frames.speed_to_cmps)
 accel_to_mG = njit(cache=True)(frames.accel_to_mG)
 euler_enu_to_ned = njit(cache=True)(frames.euler_enu_to_ned)
+euler_ned_to_enu = njit(cache=True)(frames.euler_ned_to_enu)
 euler_to_quaternion = njit(cache=True)(frames.euler_to_quaternion)
 quaternion_enu_to_ned = njit(cache=True)(frames.quaternion_enu_to_ned)
 
@@ -63,7 +71,12 @@ _QUATERNION = (
     wire.HIL_STATE_QUATERNION.cls.crc_extra,
     wire.HIL_STATE_QUATERNION.size,
 )
+_SIGNED = wire.mavlink2.MAVLINK_IFLAG_SIGNED
+_DEG_E7, _MM, _CM, _MG, _US = wire._INV_1E7, 1e-3, wire._CM, wire._MG, wire._US
+_OVERHEAD = 12  # header and CRC
+_SIGNATURE = 13  # after the CRC of a signed frame
 _VEC = float64[::1]
+_BYTES = types.Bytes(uint8, 1, "C", readonly=True)
 _LTP_RESULT = types.Tuple((boolean, float64, float64, float64))
 
 
@@ -258,6 +271,116 @@ def write_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, seq, system, com
     if not put_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, L):
         return 0
     return finish_frame(frame, _QUATERNION, seq, system, component)
+
+
+# --- reading: the controller's side ------------------------------------------------------------
+
+# `read_hil_state`'s output, float64[READ_SIZE]: the stamp (time_usec, exact below 2**53
+# µs), then the state as `bridge.mavlink.state_from_hil_state` gives it (t, position ENU,
+# velocity ENU, attitude ENU, rates FLU) and the specific force as `specific_force_from`.
+R_T_US = 0
+R_T = 1
+R_POSITION = 2
+R_VELOCITY = 5
+R_ATTITUDE = 8
+R_RATES = 11
+R_FORCE = 14
+READ_SIZE = 17
+
+
+@njit(cache=True)
+def get_uint(frame, at, size, plen):
+    """The unsigned little-endian `size` bytes at payload offset `at` of `frame` (bytes
+    past the payload's length `plen` read as zero: MAVLink 2 cuts trailing zeros)."""
+    value = 0
+    for i in range(size):
+        k = at + i
+        byte = frame[_PAYLOAD + k] if k < plen else 0
+        value |= byte << (8 * i)
+    return value
+
+
+@njit(cache=True)
+def get_int(frame, at, size, plen):
+    """The two's-complement little-endian `size` bytes at payload offset `at`."""
+    value = get_uint(frame, at, size, plen)
+    return value - (1 << (8 * size)) if value >> (8 * size - 1) else value
+
+
+@njit(cache=True)
+def get_float32(frame, at, plen):
+    """The float32 at payload offset `at`, as struct's "<f" gives it."""
+    return np.float64(np.uint32(get_uint(frame, at, 4, plen)).view(np.float32))
+
+
+@njit(cache=True)
+def get_float32s(frame, at, plen):
+    """The three float32 fields from payload offset `at` on."""
+    return (
+        get_float32(frame, at, plen),
+        get_float32(frame, at + 4, plen),
+        get_float32(frame, at + 8, plen),
+    )
+
+
+@njit(cache=True)
+def get_ints(frame, at, size, plen):
+    """The three `size`-byte integer fields from payload offset `at` on."""
+    return (
+        get_int(frame, at, size, plen),
+        get_int(frame, at + size, size, plen),
+        get_int(frame, at + 2 * size, size, plen),
+    )
+
+
+@njit(cache=True)
+def single_frame(frame, message):
+    """The payload length of `frame` if it is exactly one CRC-valid MAVLink 2 frame of
+    `message` (id, CRC extra, payload size), signed or not (the link has checked a
+    signature already), as `WireLayout.unpack` takes it; else -1."""
+    msg_id, crc_extra, size = message
+    if len(frame) <= _OVERHEAD or frame[0] != _MAGIC:
+        return -1
+    plen, flags = frame[1], frame[2]
+    n = plen + _OVERHEAD
+    if flags:
+        if flags != _SIGNED or len(frame) != n + _SIGNATURE:
+            return -1
+    elif len(frame) != n:
+        return -1
+    if plen > size or frame[7] | frame[8] << 8 | frame[9] << 16 != msg_id:
+        return -1
+    if crc_x25(frame, n - 2, crc_extra) != frame[n - 2] | frame[n - 1] << 8:
+        return -1
+    return plen
+
+
+@njit(boolean(_BYTES, _VEC, _VEC), cache=True)
+def read_hil_state(frame, L, out):
+    """A datagram that is exactly one CRC-valid HIL_STATE frame, its float fields finite
+    and its position inside the plane, read into `out` (R_* layout): True. False for any
+    other (the caller takes it the slow way: pymavlink, and the checks that count it)."""
+    plen = single_frame(frame, _STATE)
+    if plen < 0:
+        return False
+    t_us = get_uint(frame, 0, 8, plen)
+    roll, pitch, yaw = get_float32s(frame, 8, plen)
+    p, q, r = get_float32s(frame, 20, plen)
+    if not math.isfinite(roll + pitch + yaw + p + q + r):
+        return False
+    lat, lon, alt = get_ints(frame, 32, 4, plen)
+    inside, e, n, u = ltp_to_enu(L, lat * _DEG_E7, lon * _DEG_E7, alt * _MM)
+    if not inside:
+        return False
+    vx, vy, vz = get_ints(frame, 44, 2, plen)
+    ax, ay, az = get_ints(frame, 50, 2, plen)
+    attitude = euler_ned_to_enu((roll, pitch, yaw))
+    values = (float(t_us), t_us * _US, e, n, u, vy * _CM, vx * _CM, -vz * _CM,
+              attitude[0], attitude[1], attitude[2], p, -q, -r,
+              ax * _MG, -ay * _MG, -az * _MG)  # fmt: skip
+    for i in range(READ_SIZE):
+        out[i] = values[i]
+    return True
 
 
 # --- the Python side ----------------------------------------------------------------------------

@@ -537,6 +537,7 @@ class PlantDaemon:
         self._step_limit = None if cfg.duration is None else round(cfg.duration * cfg.rate)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._request_stop)
+        settle_heap()  # before it says it listens: from then on it is ready
         mode = f"real time x{cfg.speed_factor:g}" if cfg.realtime else "lockstep"
         message = wire.STATE_MESSAGES[cfg.state_message]
         where = self.vehicles[0].link.url
@@ -550,7 +551,6 @@ class PlantDaemon:
             flush=True,
         )
         try:
-            settle_heap()
             if self._wait_for_controllers():
                 self._started = time.perf_counter()
                 if cfg.realtime:

@@ -471,11 +471,11 @@ class ControllerDaemon:
         clock = time.perf_counter
         plant = self.plant
         watch = None
+        settle_heap()  # before it says what runs: from then on it is ready
         try:
             self.start()
             if self.zenoh is not None:
                 watch = FleetWatch(self.zenoh_session, [self.monitor])
-            settle_heap()
             while self.running(clock()):
                 plant.timeout = min(RECV_TIMEOUT_S, max(0.0, self.due - clock()))
                 data = plant.recv()
@@ -659,6 +659,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
     selector = selectors.SelectSelector()
     watch = None
     active: list[ControllerDaemon] = []
+    settle_heap()  # before the daemons say what runs: from then on they are ready
     try:
         for i, daemon in enumerate(daemons):
             daemon.outbox.phase = i / len(daemons)  # their periodic work spread over time
@@ -669,7 +670,6 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
             active.append(daemon)
         if session is not None:
             watch = FleetWatch(session, [d.monitor for d in daemons])
-        settle_heap()
         while active:
             now = clock()
             wait = min(d.due for d in active) - now

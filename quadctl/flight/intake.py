@@ -26,9 +26,12 @@ import enum
 from collections.abc import Callable, Iterator
 from typing import NamedTuple, Protocol
 
+import numpy as np
+
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
 from bridge.link import Link
+from bridge.wire_kernels import R_T, R_T_US, READ_SIZE, read_hil_state
 from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
 from quadctl.state import Vec3, VehicleState
 
@@ -116,6 +119,8 @@ class PlantIntake:
         self._old: tuple[int, int] = (-1, 0)  # (stamp, count) of old states in a row
         self._syncs: collections.deque[int] = collections.deque(maxlen=_OUTSTANDING_SYNCS)
         self._speed: SpeedMeter | None = SpeedMeter()  # None once the speed is checked
+        self._ltp_packed = ltp.packed
+        self._read = np.empty(READ_SIZE)  # read_hil_state's output
 
     def expect_timesync(self, stamp: int) -> None:
         """A TIMESYNC request stamped `stamp` (ns) went out: its answer will be taken."""
@@ -123,7 +128,16 @@ class PlantIntake:
 
     def feed(self, data: bytes, now: float) -> Iterator[Verdict]:
         """The verdict on each message of a datagram that arrived at `now`, each judged
-        when it is asked for (after the verdicts before it are acted on)."""
+        when it is asked for (after the verdicts before it are acted on). A datagram that
+        is one valid HIL_STATE frame is read by the compiled kernel (`read_hil_state`, the
+        same values as the decoder and `state_from_hil_state`); any other goes through the
+        decoder, which counts what it refuses."""
+        if self.decoder.datagram and read_hil_state(data, self._ltp_packed, self._read):
+            o = self._read.tolist()
+            state = VehicleState(o[R_T], (o[2], o[3], o[4]), (o[5], o[6], o[7]),
+                                 (o[8], o[9], o[10]), (o[11], o[12], o[13]))  # fmt: skip
+            yield self._classify(int(o[R_T_US]), state, (o[14], o[15], o[16]), data, now)
+            return
         for kind, value, frame in self.decoder.feed(data):
             convert = _CONVERTERS.get(kind)
             if convert is not None:
@@ -162,7 +176,6 @@ class PlantIntake:
         return _TIMESYNC
 
     def _judge_state(self, v: tuple, convert, frame: bytes, now: float) -> Verdict:
-        t_us = v[0]
         if not wire.state_values_finite(v):
             self.invalid += 1
             return _INVALID
@@ -171,11 +184,18 @@ class PlantIntake:
         except (ValueError, ZeroDivisionError, OverflowError):  # e.g. a zero quaternion
             self.invalid += 1
             return _INVALID
+        return self._classify(v[0], state, wire.specific_force_from(v), frame, now)
+
+    def _classify(
+        self, t_us: int, state: VehicleState, force: Vec3, frame: bytes, now: float
+    ) -> Verdict:
+        """A valid state stamped t_us, by its stamp: NEW, RESTARTED, a repeat, STALE or
+        PAST_END; a new one feeds the spacing check and the clock."""
         newest = self.health.newest_us
         if (self._old[1] or (newest is not None and t_us < newest)) and self._restarted(t_us):
             self._begin_again()
             self.health.on_state(t_us, now)  # new: the first of a new stamp sequence
-            return Verdict(Kind.RESTARTED, state, t_us, wire.specific_force_from(v), frame)
+            return Verdict(Kind.RESTARTED, state, t_us, force, frame)
         kind = self.health.on_state(t_us, now)
         if kind != "new":
             if kind == "duplicate" and t_us == self.answered_us:
@@ -187,7 +207,7 @@ class PlantIntake:
             self._warn_spacing(t_us - newest)
         if self.realtime and self.flight.started:
             self._arrived(state.t, now)
-        return Verdict(Kind.NEW, state, t_us, wire.specific_force_from(v), frame)
+        return Verdict(Kind.NEW, state, t_us, force, frame)
 
     def _restarted(self, t_us: int) -> bool:
         """A restarted plant: two states in a row from far before the newest (one alone may

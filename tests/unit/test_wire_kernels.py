@@ -205,3 +205,62 @@ def test_outside_its_radius_the_compiled_plane_says_so_and_the_class_uses_pymap3
                 (h.lat_deg, h.lon_deg, h.alt_m + 1e4)):  # fmt: skip
         assert k.ltp_to_enu(ltp.packed, *far) == (False, 0.0, 0.0, 0.0)
         assert ltp.to_enu(*far) == f.geodetic_to_enu(*far, h)
+
+
+# --- reading: the controller's side ---------------------------------------------------------
+
+
+def read(frame: bytes):
+    """The kernel's reading of `frame`: the R_* values, or None if it leaves it."""
+    out = np.full(k.READ_SIZE, np.nan)
+    return tuple(out.tolist()) if k.read_hil_state(frame, LTP.packed, out) else None
+
+
+def decoded(frame: bytes):
+    """What the decoder and bridge.mavlink's conversions give for `frame`, R_* order."""
+    ((layout, v, _),) = wire.Decoder(wire.new_mavlink(1, 1)).feed(frame)
+    assert layout is wire.HIL_STATE
+    s = wire.state_from_hil_state(v, LTP)
+    return (float(v[0]), s.t, *s.position, *s.velocity, *s.attitude, *s.rates,
+            *wire.specific_force_from(v))  # fmt: skip
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(0.0, 1e6), state_x, force)
+def test_a_state_frame_reads_as_the_decoder_reads_it(t, x, sf):
+    """Every frame the plant sends, read by the kernel, gives the decoder's values bit for
+    bit (or is left to it: outside the plane, or a float field not finite)."""
+    frame = k.StateEncoder(LTP).encode(wire.new_mavlink(1, 1), t, np.asarray(x, float), sf)
+    ours = read(frame)
+    values = wire.Decoder(wire.new_mavlink(1, 1)).feed(frame)[0][1]
+    geodetic = values[7] * 1e-7, values[8] * 1e-7, values[9] * 1e-3
+    taken = wire.state_values_finite(values) and k.ltp_to_enu(LTP.packed, *geodetic)[0]
+    assert (ours is not None) == taken
+    if taken:
+        assert ours == decoded(frame)
+
+
+def test_the_reader_takes_what_the_decoder_takes_whole_and_leaves_the_rest():
+    x = np.array([0.1, -0.2, 3.0, 0.4, -0.5, 0.6, 1.0, -2.0, 3.0, 0.5, -0.25, 0.125])
+    mav = wire.new_mavlink(3, 1)
+    frame = k.StateEncoder(LTP).encode(mav, 12.5, x, (0.0, 0.0, 0.0))  # zeros cut at the end
+    assert frame[1] < wire.HIL_STATE.size and read(frame) == decoded(frame)
+    body = frame[:2] + bytes((wire.mavlink2.MAVLINK_IFLAG_SIGNED,)) + frame[3:-2]
+    crc = mcrf4xx(body[1:] + bytes((wire.HIL_STATE.cls.crc_extra,)))
+    signed = body + crc.to_bytes(2, "little") + bytes(13)
+    assert read(signed) == read(frame)  # the link has checked the signature
+    corrupt = bytearray(frame)
+    corrupt[20] ^= 0x01
+    for other in (
+        bytes(corrupt),  # its CRC fails
+        frame + frame,  # two frames
+        frame[:-1],  # cut short
+        signed[:-1],
+        k.StateEncoder(LTP, quaternion=True).encode(mav, 12.5, x, (0.0, 0.0, 0.0)),
+        wire.encode_heartbeat(mav, 2, 0, 4),  # another message
+        b"",
+    ):
+        assert read(other) is None
+    nan = wire.HIL_STATE.pack(mav, (1, math.nan, *(0.0,) * 5, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    far = wire.HIL_STATE.pack(mav, (1, *(0.0,) * 6, 900_000_000, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert read(nan) is None and read(far) is None
