@@ -20,14 +20,26 @@ transports to it, tests drive it directly.
 from __future__ import annotations
 
 import collections
+import struct
 from dataclasses import dataclass, replace
+
+import numpy as np
 
 from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume, Notice
 from quadctl.control.laws import BSMC, build_law
+from quadctl.control.vectors import entry_point
 from quadctl.flight.estimator import (
+    C_SIZE,
+    M_ACCEL,
+    M_BIAS,
+    M_D,
+    M_ESTIMATE,
+    M_PACKED,
+    M_SIZE,
     AccelerometerCheck,
     StateEstimator,
     accelerometer_acceleration,
+    measure_step,
 )
 from quadctl.flight.modes import Commander, Motors, Verdict
 from quadctl.flight.predictor import CommandHistory, StatePredictor
@@ -40,6 +52,7 @@ INITIAL_TRAJECTORIES = ("helix", "hover")
 #: The translational disturbance seen by the accelerometer (beyond the model) is averaged
 #: over this long before the predictor holds it over its horizon.
 DISTURBANCE_TIME_CONSTANT_S = 0.05
+_pack_measure = struct.Struct(f"<{M_PACKED}d").pack_into
 
 
 @dataclass(frozen=True)
@@ -118,6 +131,14 @@ class FlightComputer:
         self.events: collections.deque[dict] = collections.deque(maxlen=1000)
         self._flying = False  # the law ran at the last command
         self._idle = (vehicle.motors.idle_speed,) * 4
+        # measure_step's frame and constants (`_measure_compiled`)
+        self._frame = np.zeros(M_SIZE)
+        self._frame_buffer = memoryview(self._frame)
+        self._constants = np.array(
+            [vehicle.gravity, self.dt, settings.time_constant, DISTURBANCE_TIME_CONSTANT_S]
+        )
+        self._no_check = np.zeros(C_SIZE)
+        self._measure_step = entry_point(measure_step)
         self._plan_kind: str | None = None  # the commander's plan switched in, flying
         self._awaited: str | None = None  # the commander's plan waiting to switch in
 
@@ -242,6 +263,19 @@ class FlightComputer:
             self.start(state)
         last = self._last
         trusted = self.estimator_source != "model"
+        if last is not None and trusted and self.estimator is not None and specific_force != ZERO3:
+            return self._measure_compiled(state, specific_force, last)
+        return self._measure_steps(state, specific_force, last, trusted)
+
+    def _measure_steps(
+        self,
+        state: VehicleState,
+        specific_force: Vec3,
+        last: tuple[VehicleState, Vec3] | None,
+        trusted: bool,
+    ) -> VehicleState:
+        """`measure` step by step: any state (the first, an accelerometer reading zero or
+        not trusted, no estimator)."""
         accel = (
             accelerometer_acceleration(state.attitude, specific_force, self.vehicle.gravity)
             if trusted
@@ -268,6 +302,43 @@ class FlightComputer:
             self._estimate_disturbance(estimate, accel, last[0].t)
         self.estimate = estimate
         return estimate
+
+    def _measure_compiled(
+        self, state: VehicleState, force: Vec3, last: tuple[VehicleState, Vec3]
+    ) -> VehicleState:
+        """`measure` for the usual state — an estimator, the accelerometer trusted and
+        reading, a state before — in one kernel call (`measure_step`): the same steps."""
+        t_last = last[0].t
+        check = self.check
+        frame = self._frame
+        _pack_measure(self._frame_buffer, 0, state.t, *state.position, *state.velocity,
+                      *state.attitude, *state.rates, *force, *last[1],
+                      *self.history.at(t_last), t_last, 0.0 if check is None else 1.0,
+                      0.0 if self.lockstep else 1.0, *self.disturbance)  # fmt: skip
+        self._measure_step(
+            frame,
+            self._constants,
+            self.estimator.state_array,
+            self._no_check if check is None else check.state_array,
+            self._model.P,
+        )
+        o = frame.tolist()
+        self._last = (state, (o[M_ACCEL], o[M_ACCEL + 1], o[M_ACCEL + 2]))
+        if o[M_BIAS] >= 0.0:
+            reason = check.implausible(o[M_BIAS])
+            self.notices.append(
+                ("estimator", f"at t = {state.t:.3f} s {reason}; estimating with the model instead")
+            )
+            self._fall_back(state)
+            return self.measure(state, force)
+        e = M_ESTIMATE
+        self.estimate = VehicleState(
+            state.t, (o[e], o[e + 1], o[e + 2]), (o[e + 3], o[e + 4], o[e + 5]),
+            state.attitude, state.rates,
+        )  # fmt: skip
+        if not self.lockstep:
+            self.disturbance = (o[M_D], o[M_D + 1], o[M_D + 2])
+        return self.estimate
 
     def _wrench_at(self, t: float) -> tuple[float, float, float, float, float]:
         """The wrench of the command in force at t (clipped as the plant clips it)."""

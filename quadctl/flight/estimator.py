@@ -23,9 +23,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import float64, njit, types
+from numba import float64, njit, types, void
 
-from quadctl.control.numeric import elapsed_since, py_min, rotation
+from quadctl.control.numeric import elapsed, elapsed_since, py_min, rotation
+from quadctl.model.dynamics import acceleration
 from quadctl.state import Vec3, VehicleState
 
 _F3 = types.UniTuple(float64, 3)
@@ -81,6 +82,11 @@ class StateEstimator:
             raise ValueError("time_constant must be > 0")
         self.period, self.time_constant = period, time_constant
         self._E = np.zeros(E_SIZE)
+
+    @property
+    def state_array(self) -> np.ndarray:
+        """The filter's explicit state (E_* layout), for `measure_step`."""
+        return self._E
 
     @property
     def innovation(self) -> Vec3:
@@ -162,6 +168,66 @@ def innovation_bias(C, t, innovation, gravity, time_constant):
     return bias if C[C_BAD] >= _BAD_WINDOWS else -1.0
 
 
+# The frame of `measure_step`, float64[M_SIZE]: what the flight computer packs for each
+# state (`M_PACKED` values from 0), then what the kernel gives back.
+M_T = 0  # the state: t, position, velocity, attitude, rates (ENU/FLU, SI)
+M_FORCE = 13  # its accelerometer reading, body FLU
+M_LAST_ACCEL = 16  # the world acceleration the previous state's reading gave
+M_OMEGA = 19  # the motor command in force at the previous state
+M_T_LAST = 23  # the previous state's time
+M_CHECK = 24  # 1.0: the accelerometer check runs
+M_DISTURBANCE = 25  # 1.0: the disturbance beyond the model is estimated (real time)
+M_D = 26  # that disturbance: in, and out updated
+M_PACKED = 29
+M_BIAS = 29  # out: the check's bias (`innovation_bias`), −1 when it has nothing to say
+M_ACCEL = 30  # out: this reading's world acceleration
+M_ESTIMATE = 33  # out: p̂, v̂
+M_SIZE = 39
+# its constants, float64[K_SIZE]
+K_GRAVITY = 0
+K_PERIOD = 1
+K_TIME_CONSTANT = 2
+K_DISTURBANCE_TIME_CONSTANT = 3
+K_SIZE = 4
+
+
+@njit(void(float64[::1], float64[::1], float64[::1], float64[::1], float64[::1]), cache=True)
+def measure_step(M, K, E, C, P):
+    """A measured state with its accelerometer after the previous one, in one call: the
+    reading's world acceleration (`accelerometer_acceleration`); the check on the last
+    innovation (`innovation_bias`, the reading not zero), and if it finds the
+    accelerometer implausible nothing more; the filter's step (`estimator_step`) with the
+    previous reading's acceleration; and in real time the disturbance beyond the model,
+    low-passed: d += k (a − v̇_model − d), v̇_model at the estimate under the command in
+    force since the previous state (P: the packed vehicle, `Quadrotor.P`)."""
+    g, period, tc = K[K_GRAVITY], K[K_PERIOD], K[K_TIME_CONSTANT]
+    t = M[M_T]
+    attitude = (M[7], M[8], M[9])
+    force = (M[M_FORCE], M[M_FORCE + 1], M[M_FORCE + 2])
+    accel = accelerometer_acceleration(attitude, force, g)
+    M[M_ACCEL], M[M_ACCEL + 1], M[M_ACCEL + 2] = accel
+    M[M_BIAS] = -1.0
+    if M[M_CHECK] != 0.0:
+        C[C_ZEROS] = 0.0  # a reading not zero
+        innovation = (E[E_INNOVATION], E[E_INNOVATION + 1], E[E_INNOVATION + 2])
+        M[M_BIAS] = innovation_bias(C, t, innovation, g, tc)
+        if M[M_BIAS] >= 0.0:
+            return
+    last = (M[M_LAST_ACCEL], M[M_LAST_ACCEL + 1], M[M_LAST_ACCEL + 2])
+    estimate = estimator_step(E, t, (M[1], M[2], M[3]), (M[4], M[5], M[6]), last, period, tc)
+    for i in range(6):
+        M[M_ESTIMATE + i] = estimate[i]
+    if M[M_DISTURBANCE] == 0.0:
+        return
+    x = (M[7], M[8], M[9], M[10], M[11], M[12], *estimate)
+    omega = (M[M_OMEGA], M[M_OMEGA + 1], M[M_OMEGA + 2], M[M_OMEGA + 3])
+    model = acceleration(x, omega, P)
+    k = py_min(1.0, elapsed(t, M[M_T_LAST], period) / K[K_DISTURBANCE_TIME_CONSTANT])
+    for i in range(3):
+        d = M[M_D + i]
+        M[M_D + i] = d + k * (accel[i] - model[i] - d)
+
+
 class AccelerometerCheck:
     """Watches the accelerometer against the thrust commanded and the velocity measured.
     Per state: `reads_zero(thrust)` when all three axes read exactly 0, and
@@ -194,9 +260,16 @@ class AccelerometerCheck:
     def consistent(self, t: float, innovation: Vec3) -> str | None:
         """The estimator's velocity innovation (measured − predicted) at a state at t."""
         bias = innovation_bias(self._C, t, innovation, self.gravity, self.time_constant)
-        if bias < 0.0:
-            return None
+        return None if bias < 0.0 else self.implausible(bias)
+
+    def implausible(self, bias: float) -> str:
+        """The reason given for an accelerometer off by `bias` (m/s²)."""
         return (
             f"the accelerometer disagrees with the measured velocity by {bias / self.gravity:.2f}"
             f" g: implausible"
         )
+
+    @property
+    def state_array(self) -> np.ndarray:
+        """The check's explicit state (C_* layout), for `measure_step`."""
+        return self._C

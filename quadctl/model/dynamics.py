@@ -416,10 +416,17 @@ def _py_derivative(x, wrench, d_inner, d_outer, P):
     return (o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9], o[10], o[11])
 
 
-@njit(_F3(_F12, _F4, _VEC), cache=True)
-def _py_acceleration(x, omega_cmd, P):
+@njit(cache=True)
+def acceleration(x, omega_cmd, P):
+    """v̇ of eqs. (1c)–(1d) at state x under motor command ω_cmd (clipped as `step` clips
+    it), no disturbance: `derivative`'s last three."""
     o = derivative(x, wrench(clip(omega_cmd, P), P), ZERO3, ZERO3, P)
     return (o[9], o[10], o[11])
+
+
+@njit(_F3(_F12, _F4, _VEC), cache=True)
+def _py_acceleration(x, omega_cmd, P):
+    return acceleration(x, omega_cmd, P)
 
 
 @njit(_F12(_VEC, _F12, _F4, float64[:, ::1], _F3), cache=True)

@@ -68,3 +68,40 @@ def test_the_step_to_step_change_is_smooth(vehicle, tuned):
     jerk_est = np.abs(np.diff(np.array(smooth), 2, axis=0)).max()
     assert jerk_raw > 5e-3  # a quantisation step of ≈ 1 cm
     assert jerk_est < 0.1 * jerk_raw
+
+
+def test_the_compiled_measurement_is_the_measurement_step_by_step(vehicle, tuned):
+    """`FlightComputer.measure` in one kernel call (`measure_step`) against the same steps
+    one by one (`_measure_steps`): the estimate, the disturbance beyond the model, the
+    filter's and the check's state, bit for bit over a real-time flight, and through an
+    accelerometer that turns implausible (half its reading from 1 s on)."""
+    from quadctl.flight.computer import EstimatorSettings, FlightComputer
+
+    settings = EstimatorSettings("auto", 0.05)
+    one = FlightComputer(vehicle, tuned, "helix", lockstep=False, estimator=settings)
+    steps = FlightComputer(vehicle, tuned, "helix", lockstep=False, estimator=settings)
+    ltp, mav = LocalTangentPlane(), wire.new_mavlink(1, 1)
+    plant = Quadrotor(vehicle, one.dt)
+    plant.reset([0.0] * 6 + [0.0, 0.0, 1.0] + [0.0] * 3, [vehicle.hover_omega] * 4)
+    for k in range(1500):
+        force = plant.specific_force()
+        if k >= 500:
+            force = tuple(0.5 * c for c in force)
+        values = wire.HIL_STATE.unpack(wire.encode_hil_state(mav, ltp, plant.state(), force))
+        state, f = wire.state_from_hil_state(values, ltp), wire.specific_force_from(values)
+        a = one.measure(state, f)
+        if k == 0:
+            b = steps.measure(state, f)
+        else:
+            b = steps._measure_steps(state, f, steps._last, steps.estimator_source != "model")
+        assert a == b and one.disturbance == steps.disturbance and one._last == steps._last
+        assert one.estimator.state_array.tolist() == steps.estimator.state_array.tolist()
+        assert (one.check is None) == (steps.check is None)
+        if one.check is not None:
+            assert one.check.state_array.tolist() == steps.check.state_array.tolist()
+        t = state.t + (one.dt if k % 3 else 0.0)  # now and then predicted a period ahead
+        out = one.command(t)
+        assert steps.command(t) == out
+        plant.step(out.omega)
+    assert one.estimator_source == "model" and list(one.notices) == list(steps.notices)
+    assert any("implausible" in text for _, text in one.notices)
