@@ -293,7 +293,7 @@ class ControllerDaemon:
         if self.cfg.lockstep or not self.clock.ready:
             self._send(state.t, verdict.t_us, verdict.frame, now)
         elif self._next_tick is None:
-            self._next_tick = now  # the clock is ready: ticking from now on
+            self._next_tick = self.due = now  # the clock is ready: ticking from now on
 
     def _tick(self, now: float) -> None:
         """Real time: the command for the period it will act in, predicted to it."""
@@ -681,8 +681,10 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
                 data = daemon.plant.recv()
                 if data is not None:
                     daemon.receive(data, now)
-                    daemon.service(clock())
-                    served.add(daemon)
+                    after = clock()
+                    if daemon.due <= after:  # what the datagram made due (its first tick)
+                        daemon.service(after)
+                        served.add(daemon)
             now = clock()
             for daemon in list(active):
                 if daemon not in served and daemon.due <= now:
