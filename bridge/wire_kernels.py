@@ -27,7 +27,8 @@ is a single valid frame, the values `bridge.mavlink`'s decoder and `state_from_h
 give (tested equal); anything else it leaves to them:
 
     read_hil_state(frame, L, out) -> taken
-        frame: the datagram (bytes); out: float64[READ_SIZE], written (R_* layout)
+        frame: the datagram (bytes); out: float64[READ_SIZE], written (R_* layout);
+        `read_values(out.tolist())` gives (time_usec, VehicleState, specific force)
 
 numba's cache does not see edits in other modules: after changing bridge.frames or
 quadctl.state, touch this file (the byte-identity tests catch a stale cache).
@@ -381,6 +382,14 @@ def read_hil_state(frame, L, out):
     for i in range(READ_SIZE):
         out[i] = values[i]
     return True
+
+
+def read_values(o: list) -> tuple[int, VehicleState, state.Vec3]:
+    """`read_hil_state`'s output (as a list) as (time_usec, the state, the specific force)."""
+    p, v, a, w, f = R_POSITION, R_VELOCITY, R_ATTITUDE, R_RATES, R_FORCE
+    s = VehicleState(o[R_T], (o[p], o[p + 1], o[p + 2]), (o[v], o[v + 1], o[v + 2]),
+                     (o[a], o[a + 1], o[a + 2]), (o[w], o[w + 1], o[w + 2]))  # fmt: skip
+    return int(o[R_T_US]), s, (o[f], o[f + 1], o[f + 2])
 
 
 # --- the Python side ----------------------------------------------------------------------------

@@ -44,6 +44,7 @@ from quadctl.flight.estimator import (
 from quadctl.flight.modes import Commander, Motors, Verdict
 from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, Flying, ReferenceManager
+from quadctl.model.dynamics import state_vector
 from quadctl.params import COMMAND_TIMEOUT_S, ESTIMATOR_SOURCES, Gains, LimitParams, VehicleParams
 from quadctl.state import ZERO3, ControlOutput, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
@@ -346,9 +347,7 @@ class FlightComputer:
 
     def _model_acceleration(self, state: VehicleState, t: float) -> Vec3:
         """v̇ of eqs. (1c)–(1d) at `state` under the command in force at t, no disturbance."""
-        a, w, p, v = state.attitude, state.rates, state.position, state.velocity
-        x = (a[0], a[1], a[2], w[0], w[1], w[2], p[0], p[1], p[2], v[0], v[1], v[2])
-        return self._model.acceleration(x, self.history.at(t))
+        return self._model.acceleration(state_vector(state), self.history.at(t))
 
     def _check_fails(self, state: VehicleState, force: Vec3, previous: VehicleState) -> bool:
         """The accelerometer check at this state (the thrust since `previous` counts when it

@@ -171,6 +171,10 @@ def innovation_bias(C, t, innovation, gravity, time_constant):
 # The frame of `measure_step`, float64[M_SIZE]: what the flight computer packs for each
 # state (`M_PACKED` values from 0), then what the kernel gives back.
 M_T = 0  # the state: t, position, velocity, attitude, rates (ENU/FLU, SI)
+M_POSITION = 1
+M_VELOCITY = 4
+M_ATTITUDE = 7
+M_RATES = 10
 M_FORCE = 13  # its accelerometer reading, body FLU
 M_LAST_ACCEL = 16  # the world acceleration the previous state's reading gave
 M_OMEGA = 19  # the motor command in force at the previous state
@@ -202,7 +206,8 @@ def measure_step(M, K, E, C, P):
     force since the previous state (P: the packed vehicle, `Quadrotor.P`)."""
     g, period, tc = K[K_GRAVITY], K[K_PERIOD], K[K_TIME_CONSTANT]
     t = M[M_T]
-    attitude = (M[7], M[8], M[9])
+    a, w = M_ATTITUDE, M_RATES
+    attitude = (M[a], M[a + 1], M[a + 2])
     force = (M[M_FORCE], M[M_FORCE + 1], M[M_FORCE + 2])
     accel = accelerometer_acceleration(attitude, force, g)
     M[M_ACCEL], M[M_ACCEL + 1], M[M_ACCEL + 2] = accel
@@ -214,12 +219,14 @@ def measure_step(M, K, E, C, P):
         if M[M_BIAS] >= 0.0:
             return
     last = (M[M_LAST_ACCEL], M[M_LAST_ACCEL + 1], M[M_LAST_ACCEL + 2])
-    estimate = estimator_step(E, t, (M[1], M[2], M[3]), (M[4], M[5], M[6]), last, period, tc)
+    p, v = M_POSITION, M_VELOCITY
+    position, velocity = (M[p], M[p + 1], M[p + 2]), (M[v], M[v + 1], M[v + 2])
+    estimate = estimator_step(E, t, position, velocity, last, period, tc)
     for i in range(6):
         M[M_ESTIMATE + i] = estimate[i]
     if M[M_DISTURBANCE] == 0.0:
         return
-    x = (M[7], M[8], M[9], M[10], M[11], M[12], *estimate)
+    x = (*attitude, M[w], M[w + 1], M[w + 2], *estimate)
     omega = (M[M_OMEGA], M[M_OMEGA + 1], M[M_OMEGA + 2], M[M_OMEGA + 3])
     model = acceleration(x, omega, P)
     k = py_min(1.0, elapsed(t, M[M_T_LAST], period) / K[K_DISTURBANCE_TIME_CONSTANT])

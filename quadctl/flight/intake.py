@@ -31,7 +31,7 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge.frames import LocalTangentPlane
 from bridge.link import Link
-from bridge.wire_kernels import R_T, R_T_US, READ_SIZE, read_hil_state
+from bridge.wire_kernels import READ_SIZE, read_hil_state, read_values
 from quadctl.flight.link_clock import LinkClock, LinkHealth, SpeedMeter
 from quadctl.state import Vec3, VehicleState
 
@@ -133,10 +133,8 @@ class PlantIntake:
         same values as the decoder and `state_from_hil_state`); any other goes through the
         decoder, which counts what it refuses."""
         if self.decoder.datagram and read_hil_state(data, self._ltp_packed, self._read):
-            o = self._read.tolist()
-            state = VehicleState(o[R_T], (o[2], o[3], o[4]), (o[5], o[6], o[7]),
-                                 (o[8], o[9], o[10]), (o[11], o[12], o[13]))  # fmt: skip
-            yield self._classify(int(o[R_T_US]), state, (o[14], o[15], o[16]), data, now)
+            t_us, state, force = read_values(self._read.tolist())
+            yield self._classify(t_us, state, force, data, now)
             return
         for kind, value, frame in self.decoder.feed(data):
             convert = _CONVERTERS.get(kind)

@@ -17,7 +17,7 @@ from bisect import bisect_left, bisect_right
 
 import numpy as np
 
-from quadctl.model.dynamics import Quadrotor
+from quadctl.model.dynamics import Quadrotor, state_vector
 from quadctl.params import VehicleParams
 from quadctl.state import ZERO3, Vec3, VehicleState
 
@@ -79,9 +79,7 @@ class StatePredictor:
             return state
         start, dt = state.t, self.period
         commands = np.array([history.at(start + k * dt) for k in range(n)])
-        a, w, p, v = state.attitude, state.rates, state.position, state.velocity
-        x = (a[0], a[1], a[2], w[0], w[1], w[2], p[0], p[1], p[2], v[0], v[1], v[2])
-        s = self.model.run_from(x, history.at(start - dt), commands, disturbance)
+        s = self.model.run_from(state_vector(state), history.at(start - dt), commands, disturbance)
         return VehicleState(
             t, (s[6], s[7], s[8]), (s[9], s[10], s[11]), (s[0], s[1], s[2]), (s[3], s[4], s[5])
         )

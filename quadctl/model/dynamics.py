@@ -584,7 +584,8 @@ class Quadrotor:
         )
 
 
-def state_vector(s: VehicleState) -> list[float]:
-    """X = [φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz] of a VehicleState (`Quadrotor.state`'s
-    inverse)."""
-    return [*s.attitude, *s.rates, *s.position, *s.velocity]
+def state_vector(s: VehicleState) -> tuple:
+    """X = (φ, θ, ψ, p, q, r, x, y, z, vx, vy, vz) of a VehicleState (`Quadrotor.state`'s
+    inverse), the tuple the kernels' shells take."""
+    a, w, p, v = s.attitude, s.rates, s.position, s.velocity
+    return (a[0], a[1], a[2], w[0], w[1], w[2], p[0], p[1], p[2], v[0], v[1], v[2])
