@@ -60,7 +60,7 @@ CONTROLLER_PIECES = [  # (module, owner, attribute, label); indentation = inside
     ("quadctl.flight.daemon", "ControllerDaemon", "_send", "    send (the step's output)"),
     ("quadctl.flight.computer", "FlightComputer", "command", "      command (mode, law, mixer)"),
     ("quadctl.control.cascade", "CascadedController", "step", "        the law's step"),
-    ("bridge.mavlink", None, "encode_actuator_controls", "      encode HIL_ACTUATOR_CONTROLS"),
+    ("bridge.wire_kernels", "CommandEncoder", "encode", "      encode HIL_ACTUATOR_CONTROLS"),
     ("bridge.link", "Link", "send", "      sendto (+ tlog/signing)"),
     ("quadctl.flight.daemon", "ControllerDaemon", "_after_step", "      after the send"),
     ("quadctl.record", "Recorder", "append", "        record"),
@@ -74,7 +74,8 @@ CONTROLLER_PIECES = [  # (module, owner, attribute, label); indentation = inside
 PLANT_PIECES = [
     ("bridge.link", "Link", "recv", "wait for the command (poll, then block) + recvfrom"),
     ("plant.daemon", "SimulatedVehicle", "handle", "handle the datagram"),
-    ("bridge.mavlink", "Decoder", "feed", "  MAVLink parse (CRC, unpack)"),
+    ("plant.daemon", None, "read_actuator_controls", "  the command read (kernel)"),
+    ("bridge.mavlink", "Decoder", "feed", "  MAVLink parse (frames the kernel leaves)"),
     ("plant.daemon", "SimulatedVehicle", "_on_command", "  on_command"),
     ("plant.daemon", "SimulatedVehicle", "step", "step"),
     ("quadctl.model.dynamics", "Quadrotor", "step", "  model (RK4)"),
@@ -158,9 +159,17 @@ def warm(seconds: float = 10.0) -> None:
     import os
 
     os.environ.setdefault("MAVLINK20", "1")
+    import numpy as np
+
     from bridge import mavlink as wire
     from bridge.frames import DEFAULT_HOME, LocalTangentPlane
-    from bridge.wire_kernels import StateEncoder
+    from bridge.wire_kernels import (
+        COMMAND_SIZE,
+        CommandEncoder,
+        StateEncoder,
+        command_values,
+        read_actuator_controls,
+    )
     from quadctl.flight.computer import EstimatorSettings, FlightComputer
     from quadctl.model.dynamics import Quadrotor
     from quadctl.params import load_gains, load_vehicle
@@ -168,7 +177,7 @@ def warm(seconds: float = 10.0) -> None:
     vehicle = load_vehicle()
     fc = FlightComputer(vehicle, load_gains("tuned", 1), "helix", estimator=EstimatorSettings())
     plant, ltp, omega_max = Quadrotor(vehicle, fc.dt), LocalTangentPlane(DEFAULT_HOME), 1100.0
-    encoder = StateEncoder(ltp)
+    encoder, commands, read = StateEncoder(ltp), CommandEncoder(), np.empty(COMMAND_SIZE)
     plant_mav, ctrl_mav = wire.new_mavlink(1, 1), wire.new_mavlink(1, 1)
     decoder = wire.Decoder(ctrl_mav)
     times: dict[str, list[int]] = collections.defaultdict(list)
@@ -197,12 +206,10 @@ def warm(seconds: float = 10.0) -> None:
             t6 = clock()
             out = fc.command(seen.t)
             t7 = clock()
-            command = wire.encode_actuator_controls(
-                ctrl_mav, values[0], out.omega, omega_max, True, True
-            )
+            command = commands.encode(ctrl_mav, values[0], out.omega, omega_max, True, True)
             t8 = clock()
-            ((_, v, _),) = decoder.feed(command)
-            omega = wire.actuator_command(v, omega_max)[0]
+            read_actuator_controls(command, omega_max, read)
+            omega = command_values(read.tolist())[2]
             t9 = clock()
             plant.step(omega)
             t10 = clock()

@@ -30,6 +30,16 @@ give (tested equal); anything else it leaves to them:
         frame: the datagram (bytes); out: float64[READ_SIZE], written (R_* layout);
         `read_values(out.tolist())` gives (time_usec, VehicleState, specific force)
 
+The commands, both ways: the controller writes HIL_ACTUATOR_CONTROLS (#93) as
+`bridge.mavlink.encode_actuator_controls` does (byte-identical), the plant reads a datagram
+that is one valid such frame as `Decoder.feed` and `actuator_command` read it:
+
+    write_actuator_controls(frame, time_usec, flags, w0, w1, w2, w3, omega_max, armed,
+                            seq, system, component) -> n
+    read_actuator_controls(frame, omega_max, out) -> taken
+        out: float64[COMMAND_SIZE], written (C_* layout); `command_values(out.tolist())`
+        gives (time_usec, lockstep flag, motor speeds rad/s, armed)
+
 numba's cache does not see edits in other modules: after changing bridge.frames or
 quadctl.state, touch this file (the byte-identity tests catch a stale cache).
 """
@@ -51,6 +61,7 @@ from quadctl.state import VehicleState
 
 for _plain in (frames._round_half_away, frames.quaternion_multiply, state.wrap_pi):
     register_jitable(_plain)
+unit = njit(cache=True)(wire._unit)
 
 quadratic = njit(cache=True)(frames.quadratic)
 deg_to_degE7 = njit(cache=True)(frames.deg_to_degE7)
@@ -72,7 +83,14 @@ _QUATERNION = (
     wire.HIL_STATE_QUATERNION.cls.crc_extra,
     wire.HIL_STATE_QUATERNION.size,
 )
+_CONTROLS = (
+    wire.HIL_ACTUATOR_CONTROLS.id,
+    wire.HIL_ACTUATOR_CONTROLS.cls.crc_extra,
+    wire.HIL_ACTUATOR_CONTROLS.size,
+)
 _SIGNED = wire.mavlink2.MAVLINK_IFLAG_SIGNED
+_ARMED, _HIL_ENABLED, _LOCKSTEP = wire.ARMED, wire.HIL_ENABLED, wire.LOCKSTEP
+_EXACT_US = 2**53  # stamps up to here are exact in float64
 _DEG_E7, _MM, _CM, _MG, _US = wire._INV_1E7, 1e-3, wire._CM, wire._MG, wire._US
 _OVERHEAD = 12  # header and CRC
 _SIGNATURE = 13  # after the CRC of a signed frame
@@ -274,6 +292,29 @@ def write_hil_state_quaternion(frame, x, time_usec, fx, fy, fz, seq, system, com
     return finish_frame(frame, _QUATERNION, seq, system, component)
 
 
+_WRITE_CONTROLS = int64(uint8[::1], int64, int64, float64, float64, float64, float64, float64,
+                        boolean, int64, int64, int64)  # fmt: skip
+
+
+@njit(_WRITE_CONTROLS, cache=True)
+def write_actuator_controls(frame, time_usec, flags, w0, w1, w2, w3, omega_max, armed, seq,
+                            system, component):  # fmt: skip
+    """The HIL_ACTUATOR_CONTROLS (#93) frame into `frame` (its length): time_usec, flags
+    u64; controls[16] f32, ωᵢ/ω_max of motors 1..4 clamped to [0, 1] (all 0 disarmed);
+    mode u8, HIL_ENABLED and SAFETY_ARMED when armed (`encode_actuator_controls`)."""
+    p = _PAYLOAD
+    put_int(frame, p, time_usec, 8)
+    put_int(frame, p + 8, flags, 8)
+    inv = 1.0 / omega_max
+    omega = (w0, w1, w2, w3)
+    for i in range(4):
+        put_float32(frame, p + 16 + 4 * i, unit(omega[i] * inv) if armed else 0.0)
+    for i in range(p + 32, p + 80):  # controls[4:16], unused
+        frame[i] = 0
+    frame[p + 80] = _HIL_ENABLED | _ARMED if armed else _HIL_ENABLED
+    return finish_frame(frame, _CONTROLS, seq, system, component)
+
+
 # --- reading: the controller's side ------------------------------------------------------------
 
 # `read_hil_state`'s output, float64[READ_SIZE]: the stamp (time_usec, exact below 2**53
@@ -392,6 +433,48 @@ def read_values(o: list) -> tuple[int, VehicleState, state.Vec3]:
     return int(o[R_T_US]), s, (o[f], o[f + 1], o[f + 2])
 
 
+# --- reading: the plant's side -------------------------------------------------------------
+
+# `read_actuator_controls`' output, float64[COMMAND_SIZE]: the stamp, the lockstep flag
+# (1.0 set), the motor speeds (rad/s) and armed (1.0), as `actuator_command` gives them
+C_T_US = 0
+C_LOCKSTEP = 1
+C_OMEGA = 2
+C_ARMED = 6
+COMMAND_SIZE = 7
+
+
+@njit(boolean(_BYTES, float64, _VEC), cache=True)
+def read_actuator_controls(frame, omega_max, out):
+    """A datagram that is exactly one CRC-valid HIL_ACTUATOR_CONTROLS frame, stamped below
+    2**53 µs, read into `out` (C_* layout): True. False for any other (the decoder's way)."""
+    plen = single_frame(frame, _CONTROLS)
+    if plen < 0:
+        return False
+    t_us = get_uint(frame, 0, 8, plen)
+    if t_us >= _EXACT_US:
+        return False
+    out[C_T_US] = float(t_us)
+    out[C_LOCKSTEP] = 1.0 if get_uint(frame, 8, 8, plen) & _LOCKSTEP else 0.0
+    armed = get_uint(frame, 80, 1, plen) & _ARMED
+    for i in range(4):
+        out[C_OMEGA + i] = omega_max * unit(get_float32(frame, 16 + 4 * i, plen)) if armed else 0.0
+    out[C_ARMED] = 1.0 if armed else 0.0
+    return True
+
+
+def command_values(o: list) -> tuple[int, bool, tuple[float, float, float, float], bool]:
+    """`read_actuator_controls`' output (as a list) as (time_usec, the lockstep flag, the
+    motor speeds, armed)."""
+    w = C_OMEGA
+    return (
+        int(o[C_T_US]),
+        o[C_LOCKSTEP] != 0.0,
+        (o[w], o[w + 1], o[w + 2], o[w + 3]),
+        o[C_ARMED] != 0.0,
+    )
+
+
 # --- the Python side ----------------------------------------------------------------------------
 
 
@@ -422,3 +505,23 @@ class StateEncoder:
         s = VehicleState(t, (v[6], v[7], v[8]), (v[9], v[10], v[11]), (v[0], v[1], v[2]),
                          (v[3], v[4], v[5]))  # fmt: skip
         return self._python(mav, self.ltp, s, force)
+
+
+class CommandEncoder:
+    """The controller's HIL_ACTUATOR_CONTROLS frames, written by the kernel into one buffer:
+    the bytes of `bridge.mavlink.encode_actuator_controls`, `mav`'s sequence advanced."""
+
+    def __init__(self) -> None:
+        self._frame = np.zeros(FRAME_BYTES, np.uint8)
+
+    def encode(self, mav, time_usec: int, omega, omega_max: float, armed: bool,
+               lockstep: bool) -> bytes:  # fmt: skip
+        """The command of motor speeds `omega` (rad/s) answering the state stamped
+        `time_usec`."""
+        w0, w1, w2, w3 = omega
+        seq = mav.seq
+        n = write_actuator_controls(self._frame, time_usec, _LOCKSTEP if lockstep else 0, w0, w1,
+                                    w2, w3, omega_max, armed, seq, mav.srcSystem,
+                                    mav.srcComponent)  # fmt: skip
+        mav.seq = (seq + 1) & 0xFF
+        return self._frame[:n].tobytes()

@@ -53,7 +53,12 @@ import numpy as np
 from bridge import mavlink as wire
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link
-from bridge.wire_kernels import StateEncoder
+from bridge.wire_kernels import (
+    COMMAND_SIZE,
+    StateEncoder,
+    command_values,
+    read_actuator_controls,
+)
 from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import Quadrotor
 from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
@@ -162,6 +167,7 @@ class SimulatedVehicle:
         self.decoder = wire.Decoder(wire.new_mavlink(system, COMPONENT), link.datagram)
         self.encoder = StateEncoder(self.ltp, settings.state_message == "quaternion")
         self.omega_max = vehicle.motors.omega_max
+        self._read = np.empty(COMMAND_SIZE)  # read_actuator_controls' output
         self.commands = 0
         self.unmatched = 0  # lockstep: commands that answer no state being waited on
         self.resent = 0
@@ -199,9 +205,17 @@ class SimulatedVehicle:
     # --- messages -------------------------------------------------------------------------
 
     def handle(self, data: bytes) -> None:
+        """A datagram of the link: one valid command frame read by the kernel
+        (`read_actuator_controls`), anything else by the decoder, which counts what it
+        refuses."""
+        if self.decoder.datagram and read_actuator_controls(data, self.omega_max, self._read):
+            t_us, lockstep_flag, omega, _ = command_values(self._read.tolist())
+            self._on_command(t_us, lockstep_flag, omega)
+            return
         for kind, m, _ in self.decoder.feed(data):
             if kind is wire.HIL_ACTUATOR_CONTROLS:
-                self._on_command(m)
+                omega = wire.actuator_command(m, self.omega_max)[0]
+                self._on_command(m[0], bool(m[1] & wire.LOCKSTEP), omega)
             elif kind is wire.TIMESYNC:
                 self._on_timesync(m)
             elif kind is wire.HEARTBEAT:
@@ -233,12 +247,14 @@ class SimulatedVehicle:
             self.say(f"controller at {address[0]}:{address[1]}")
         self.peer_known = True
 
-    def _on_command(self, v: tuple) -> None:
-        """HIL_ACTUATOR_CONTROLS wire values: time_usec, flags, controls[16], mode."""
+    def _on_command(
+        self, time_usec: int, lockstep_flag: bool, omega: tuple[float, float, float, float]
+    ) -> None:
+        """A HIL_ACTUATOR_CONTROLS: its stamp, its lockstep flag and the motor speeds it
+        commands (rad/s; all 0 disarmed)."""
         self.commands += 1
         if self.link.last_address != self.link.peer:
             self._set_peer()
-        lockstep_flag = bool(v[1] & wire.LOCKSTEP)
         if lockstep_flag == self.cfg.realtime and not self._flag_warned:
             self._flag_warned = True
             mode = "real time" if self.cfg.realtime else "lockstep"
@@ -247,15 +263,15 @@ class SimulatedVehicle:
                 f"{'set' if lockstep_flag else 'clear'} but the plant runs in {mode}"
             )
         if self.cfg.realtime:
-            if v[0] <= self._command_us:
+            if time_usec <= self._command_us:
                 self.old_commands += 1
                 return
-            self._command_us = v[0]
+            self._command_us = time_usec
             # it acts over the period that starts at the last state sent: the one it was
             # stamped for, or an earlier or a later one
             now_us = wire.sim_time_usec(self.plant.t)
-            self.arrivals[0 if v[0] > now_us else 1 if v[0] == now_us else 2] += 1
-        elif v[0] == self._awaited and not self.answered:
+            self.arrivals[0 if time_usec > now_us else 1 if time_usec == now_us else 2] += 1
+        elif time_usec == self._awaited and not self.answered:
             self.answered = True
             self.latency.append(time.perf_counter() - self.sent_at)
             if not self._was_resent:
@@ -267,7 +283,7 @@ class SimulatedVehicle:
         else:
             self.unmatched += 1
             return
-        self._omega = wire.actuator_command(v, self.omega_max)[0]
+        self._omega = omega
         self.command_t = self.plant.t
 
     def poll(self) -> bool:

@@ -52,6 +52,7 @@ from bridge import mavlink as wire
 from bridge import schemas
 from bridge.frames import DEFAULT_HOME, Home, LocalTangentPlane
 from bridge.link import Link, TlogWriter
+from bridge.wire_kernels import CommandEncoder
 from bridge.zenoh_link import ControllerLink, FleetWatch
 from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume
 from quadctl.fleet.separation import DEFAULT_THRESHOLD_M, SeparationMonitor
@@ -136,6 +137,7 @@ class ControllerDaemon:
         self._per_second = max(1, round(gains.control_rate))
         self.ltp = LocalTangentPlane(settings.home)
         self.mav = wire.new_mavlink(settings.system, COMPONENT)
+        self._commands = CommandEncoder()
         self.station, self.gcs_decoder = self._gcs_services()
         self.live: LiveChannels | None = None  # --foxglove: the vehicle's live channels
         self.recorder = self._new_recorder()
@@ -315,7 +317,7 @@ class ControllerDaemon:
         telemetry and the zenoh state, while the plant integrates."""
         fc = self.fc
         out = fc.command(t)
-        command = wire.encode_actuator_controls(
+        command = self._commands.encode(
             self.mav, t_us, out.omega, self.omega_max, fc.commander.armed, self.cfg.lockstep
         )
         sent = self.plant.send(command)

@@ -264,3 +264,75 @@ def test_the_reader_takes_what_the_decoder_takes_whole_and_leaves_the_rest():
     nan = wire.HIL_STATE.pack(mav, (1, math.nan, *(0.0,) * 5, 0, 0, 0, 0, 0, 0, 0, 0, 0))
     far = wire.HIL_STATE.pack(mav, (1, *(0.0,) * 6, 900_000_000, 0, 0, 0, 0, 0, 0, 0, 0))
     assert read(nan) is None and read(far) is None
+
+
+# --- the commands: HIL_ACTUATOR_CONTROLS both ways ---------------------------------------------
+
+OMEGA_MAX = 1100.0
+speed = st.one_of(st.floats(-2e3, 3e3), st.sampled_from([0.0, -0.0, OMEGA_MAX, math.nan, math.inf]))
+command = st.tuples(
+    st.integers(0, 2**53 - 1), st.tuples(speed, speed, speed, speed), st.booleans(), st.booleans()
+)
+
+
+def command_read(frame: bytes):
+    out = np.full(k.COMMAND_SIZE, np.nan)
+    return (
+        k.command_values(out.tolist()) if k.read_actuator_controls(frame, OMEGA_MAX, out) else None
+    )
+
+
+def command_decoded(frame: bytes):
+    """What the plant took before the kernel: the decoder's values, `actuator_command`'s."""
+    ((layout, v, _),) = wire.Decoder(wire.new_mavlink(1, 1)).feed(frame)
+    assert layout is wire.HIL_ACTUATOR_CONTROLS
+    omega, armed = wire.actuator_command(v, OMEGA_MAX)
+    return v[0], bool(v[1] & wire.LOCKSTEP), omega, armed
+
+
+@settings(max_examples=400, deadline=None)
+@given(command, st.integers(0, 255))
+def test_a_command_frame_is_byte_identical_and_reads_as_the_decoder_reads_it(cmd, seq):
+    """The controller's kernel writes `encode_actuator_controls`' bytes (the sequence
+    number advanced alike, 255 wrapping to 0); the plant's kernel reads from them what the
+    decoder and `actuator_command` read."""
+    t_us, omega, armed, lockstep = cmd
+    ours, theirs = wire.new_mavlink(4, 1), wire.new_mavlink(4, 1)
+    ours.seq = theirs.seq = seq
+    frame = k.CommandEncoder().encode(ours, t_us, omega, OMEGA_MAX, armed, lockstep)
+    assert frame == wire.encode_actuator_controls(theirs, t_us, omega, OMEGA_MAX, armed, lockstep)
+    assert ours.seq == theirs.seq == (seq + 1) % 256
+    assert command_read(frame) == command_decoded(frame)
+
+
+def test_the_command_reader_takes_what_the_decoder_takes_whole_and_leaves_the_rest():
+    mav = wire.new_mavlink(4, 1)
+    frame = k.CommandEncoder().encode(mav, 2_000, (500.0, 0.0, 700.0, 2e3), OMEGA_MAX, True, True)
+    assert (
+        command_read(frame)
+        == command_decoded(frame)
+        == (2_000, True, (500.0000149011612, 0.0, 699.999988079071, OMEGA_MAX), True)
+    )
+    no_mode = wire.HIL_ACTUATOR_CONTROLS.pack(mav, (7, 0, 0.5, *(0.0,) * 15, 0))  # zeros cut
+    assert no_mode[1] < wire.HIL_ACTUATOR_CONTROLS.size
+    assert command_read(no_mode) == command_decoded(no_mode) == (7, False, (0.0,) * 4, False)
+    body = frame[:2] + bytes((wire.mavlink2.MAVLINK_IFLAG_SIGNED,)) + frame[3:-2]
+    crc = mcrf4xx(body[1:] + bytes((wire.HIL_ACTUATOR_CONTROLS.cls.crc_extra,)))
+    signed = body + crc.to_bytes(2, "little") + bytes(13)
+    assert command_read(signed) == command_read(frame)  # the link has checked the signature
+    corrupt = bytearray(frame)
+    corrupt[30] ^= 0x01
+    late = wire.HIL_ACTUATOR_CONTROLS.pack(mav, (2**53, 0, *(0.0,) * 16, wire.HIL_ENABLED))
+    x = np.zeros(12)
+    for other in (
+        bytes(corrupt),  # its CRC fails
+        frame + frame,  # two frames
+        frame[:-1],  # cut short
+        signed[:-1],
+        late,  # a stamp float64 cannot hold exactly
+        k.StateEncoder(LTP).encode(mav, 12.5, x, (0.0, 0.0, 0.0)),  # another message
+        wire.encode_heartbeat(mav, 2, 0, 4),
+        b"",
+    ):
+        assert command_read(other) is None
+    assert command_decoded(late)[0] == 2**53  # left to the decoder, which reads it exactly
