@@ -34,6 +34,7 @@ MIN_SEGMENT_TIME = 0.05
 _MIN_JERK_PEAK = 1.875
 #: Relative slack on the sampled limits (the grid is a hair below the true peak).
 _LIMIT_SLACK = 1e-9
+_ROUNDING_S = 1e-9  # times within this of each other are one instant (summed two ways)
 _GRID = np.linspace(0.0, 1.0, 129)
 #: Peak rate of the smoothstep 3u² − 2u³ is 3/2 of the mean.
 _SMOOTHSTEP_PEAK = 1.5
@@ -172,8 +173,10 @@ class MinimumJerkWaypoints(Trajectory):
             raise ValueError("a waypoint trajectory needs at least one piece")
         motion_end = pieces[-1][0] + pieces[-1][4]
         turn_end = yaw_pieces[-1][0] + yaw_pieces[-1][3]
-        if turn_end > motion_end:  # still turning at the last point: hold it meanwhile
+        if turn_end - motion_end > _ROUNDING_S:  # still turning at the last point: hold it
             pieces = [*pieces, _hold_piece(motion_end, final.position, turn_end - motion_end)]
+        else:  # the turn ends with the motion (its end summed another way may be an ulp off)
+            turn_end = motion_end
         self._pieces = pieces
         self._yaw_pieces = yaw_pieces
         self._yaw_starts = [y[0] for y in yaw_pieces]

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from quadctl.fleet.separation import sample_plan
@@ -112,6 +112,8 @@ def test_generated_paths_keep_to_their_legs_within_the_limits(flight):
 
 @settings(max_examples=80, deadline=None)
 @given(flights())
+# its yaw's last piece ended an ulp after the motion (the same instant summed another way)
+@example(([(0.0, 0.0, 3.0), (0.0, 1.0, 3.0), (0.0, 1.0, 9.0)], 2.0, 2.0, 0.2))
 def test_generated_paths_are_c2_and_end_exactly_at_rest(flight):
     points, speed, accel, radius = flight
     traj = fly(points, speed, accel, radius)
