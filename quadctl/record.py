@@ -138,10 +138,17 @@ class _Table:
         return path
 
     def _add(self, row: tuple) -> None:
-        data = self._data
-        data.extend(row)
+        self._data.extend(row)
+        self._added()
+
+    def add_row(self, row: np.ndarray) -> None:
+        """A row as float64 values in the columns' order (C-contiguous)."""
+        self._data.frombytes(row.tobytes())
+        self._added()
+
+    def _added(self) -> None:
         if not self._keep and (
-            len(data) >= FLUSH_ROWS * self._width or time.monotonic() >= self._flush_at
+            len(self._data) >= FLUSH_ROWS * self._width or time.monotonic() >= self._flush_at
         ):
             self.flush()
 

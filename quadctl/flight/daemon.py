@@ -335,7 +335,11 @@ class ControllerDaemon:
             if received is not None:
                 tlog.write(received)
             tlog.write(sent)
-        self.recorder.append(state, fc.reference, out)  # type: ignore[arg-type]
+        row = fc.record_row()
+        if row is None:
+            self.recorder.append(state, fc.reference, out)  # type: ignore[arg-type]
+        else:
+            self.recorder.add_row(row)
         self.steps += 1
         outbox.telemetry(fc, state)
         outbox.events(fc)

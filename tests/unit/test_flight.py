@@ -146,3 +146,29 @@ def test_specific_force_at_hover_and_tilted():
     assert (fx, fy) == pytest.approx((0.0, 0.0), abs=1e-6)
     assert fz == pytest.approx(VEHICLE.gravity, rel=1e-6)
     assert math.isfinite(fz)
+
+
+@pytest.mark.parametrize("law", ["bsmc", "pid", "se3"])
+def test_a_record_row_from_the_laws_frame_is_the_row_of_what_it_was_given(law):
+    """`record_row` (the controller's record, read from the law's frame) gives the bytes
+    `Recorder.append` writes of the state seen, the reference and the output, at every
+    command the law computed, predicted ahead or not; and None when it computed none
+    (disarmed on the ground)."""
+    from quadctl.control.laws import load_law_gains_of
+    from quadctl.record import Recorder
+
+    gains = load_law_gains_of(law, None)
+    fc = FlightComputer(VEHICLE, gains, "helix", lockstep=False, law=law)
+    plant = Quadrotor(VEHICLE, fc.dt)
+    by_values, by_frame = Recorder(), Recorder()
+    for k in range(600):
+        state = plant.state()
+        fc.measure(state)
+        out = fc.command(state.t + (fc.dt if k % 3 else 0.0))
+        by_values.append(fc.seen, fc.reference, out)
+        by_frame.add_row(fc.record_row())
+        plant.step(out.omega)
+    assert bytes(by_frame._data) == bytes(by_values._data)
+    grounded = FlightComputer(VEHICLE, gains, "hover", on_ground=True, law=law)
+    step(grounded, at(0.0))
+    assert grounded.record_row() is None
