@@ -695,7 +695,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
             for daemon in list(active):
                 if daemon not in served and daemon.due <= now:
                     daemon.service(now)
-                if not daemon.running(now):
+                if (daemon.finished or daemon.stop_requested) and not daemon.running(now):
                     selector.unregister(daemon.plant.fileno())
                     active.remove(daemon)
                     daemon.publish(now)
