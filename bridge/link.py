@@ -14,11 +14,14 @@ is as if it never came: no peer address, no counter but the verifier's refusal c
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import select
 import socket
 import struct
+import termios
 import time
+from array import array
 
 os.environ["MAVLINK20"] = "1"  # before importing mavutil: MAVLink 2 framing
 
@@ -99,6 +102,7 @@ class Link:
         self._sock: socket.socket | None = None
         self._server = False
         self._destination: tuple | None = None
+        self._pending = array("i", [0])  # FIONREAD's answer while spinning
         if self.datagram:
             self._sock = conn.port  # non-blocking, as mavutil leaves it
             self._server = conn.udp_server
@@ -142,8 +146,12 @@ class Link:
                 clock = time.perf_counter
                 start = clock()
                 end = start + min(self.spin, wait)
+                pending, fd = self._pending, sock.fileno()
                 while data is None and clock() < end:
-                    data = self._recv_now(sock)
+                    # FIONREAD: the next datagram's size, without recvfrom's exception
+                    # when there is none (0.7 against 1.7 µs a look)
+                    if fcntl.ioctl(fd, termios.FIONREAD, pending, True) == 0 and pending[0]:
+                        data = self._recv_now(sock)
                 if data is not None:
                     return data
                 wait -= clock() - start
