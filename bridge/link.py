@@ -129,6 +129,15 @@ class Link:
         """Send to `address` from now on (a UDP server's current peer)."""
         self.peer = address
 
+    def ready(self) -> bool:
+        """Whether a datagram waits to be read (UDP: FIONREAD, cheaper than a read that
+        finds nothing); True for any other link (its read will tell)."""
+        sock = self._sock
+        if sock is None:
+            return True
+        pending = self._pending
+        return fcntl.ioctl(sock.fileno(), termios.FIONREAD, pending, True) == 0 and pending[0] > 0
+
     def recv(self) -> bytes | None:
         """The next datagram or stream chunk, or None when nothing came within the timeout.
 

@@ -154,6 +154,8 @@ class PlantIntake:
         each command costlier than the period, and never catch up)."""
         link.timeout = 0.0
         for _ in range(DRAIN_READS):
+            if not link.ready():  # most often: one look, no failed read
+                return
             data = link.recv()
             if data is None:
                 return

@@ -179,6 +179,9 @@ def test_the_backlog_is_read_to_its_end_or_drain_reads():
         def __init__(self, n: int):
             self.queued = [state(k) for k in range(n)]
 
+        def ready(self) -> bool:
+            return bool(self.queued)
+
         def recv(self) -> bytes | None:
             return self.queued.pop(0) if self.queued else None
 
