@@ -171,6 +171,7 @@ class ControllerDaemon:
         self._t_first: float | None = None  # the flight's first state time
         self._next_gcs_poll = 0.0
         self._next_timesync = 0.0
+        self._periodic_at = 0.0  # when `_periodic` has something due again
         self._next_tick: float | None = None  # real time: when the next command leaves
         self.due = 0.0  # wall time: call service() again by then
         self._compute_s = 2e-4  # real time: a tick's work, measured (EWMA)
@@ -537,17 +538,29 @@ class ControllerDaemon:
         if self.station is not None and now >= self._next_gcs_poll:
             self._next_gcs_poll = now + GCS_POLL_S
             self._serve_gcs(now)
-        outbox.heartbeat(fc, self.failsafe, now)
-        outbox.link_status(fc, self.failsafe, now)
-        self._waiting(now)
-        if self.realtime:
-            self._timesync(now)
+        if now >= self._periodic_at:
+            self._periodic(now)
         due = min(now + RECV_TIMEOUT_S, outbox.next_heartbeat)
         if self._next_tick is not None and not self.finished:
             due = min(due, self._next_tick)
         if self.station is not None:
             due = min(due, self._next_gcs_poll)
         self.due = due
+
+    def _periodic(self, now: float) -> None:
+        """The periodic messages due (HEARTBEAT, link status, the waiting notice, TIMESYNC),
+        then when the soonest of them is due again (`service` looks no sooner)."""
+        fc, outbox = self.fc, self.outbox
+        outbox.heartbeat(fc, self.failsafe, now)
+        outbox.link_status(fc, self.failsafe, now)
+        self._waiting(now)
+        soonest = min(outbox.next_heartbeat, outbox.next_link_status)
+        if not fc.started:
+            soonest = min(soonest, self._waiting_notice)
+        if self.realtime:
+            self._timesync(now)
+            soonest = min(soonest, self._next_timesync)
+        self._periodic_at = soonest
 
     def close(self) -> None:
         """Answer the commands not taken (while zenoh can still carry them), undeclare the

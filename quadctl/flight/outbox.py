@@ -132,6 +132,11 @@ class Outbox:
         self._held = (state, ref, out, since)
 
     @property
+    def next_link_status(self) -> float:
+        """When `link_status` sends next (wall time)."""
+        return self._next_link_status
+
+    @property
     def held_since(self) -> float | None:
         """Since when a state has waited to be published; None if none waits."""
         return None if self._held is None else self._held[3]
