@@ -16,10 +16,10 @@ time, flight events (a mission item reached) and notices (STATUSTEXT) as they ha
 - Real time: the controller runs its own clock at the control rate (SPEC §7). Each tick
   takes the newest estimate, predicts it to the plant time its command will act
   (`LinkClock`: the plant's clock from arrivals and TIMESYNC round trips), computes the
-  command for that time and sends it stamped with it, timed to reach the plant in the
-  middle of that period. A lost state is a longer prediction, not a missing step. Until
-  the clock has `MIN_ARRIVALS` states (the plant's clock starts with the first command)
-  every state is answered at once, as in lockstep.
+  command for that time and sends it stamped with it, timed to reach the plant at
+  `link_clock.ARRIVAL_PHASE` (0.3) of that period. A lost state is a longer prediction,
+  not a missing step. Until the clock has `MIN_ARRIVALS` states (the plant's clock starts
+  with the first command) every state is answered at once, as in lockstep.
 - Late (reordered) and duplicated states are counted and ignored; the link's health
   (states per second, loss, reordering, duplicates, age on arrival) goes to the summary,
   the zenoh state and the GCS. A restarted plant — two states in a row stamped

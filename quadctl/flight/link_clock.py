@@ -29,7 +29,10 @@ import statistics
 import numpy as np
 
 MIN_ARRIVALS = 5  # advancing states before the clock is trusted
-ARRIVAL_PHASE = 0.5  # aim commands at this fraction of the plant's period
+#: Aim commands at this fraction of the plant's period: early enough that a fleet's
+#: controller, serving its vehicles one after another, still reaches the last before the
+#: period ends (at 20 vehicles 0.3 left fewer periods uncommanded than the middle, 0.5).
+ARRIVAL_PHASE = 0.3
 _WINDOW_S = 1.0  # the arrival minimum looks back this far
 _SYNC_WINDOW_S = 2.0  # and the TIMESYNC samples (20 Hz: 40 round trips)
 _UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
