@@ -40,8 +40,9 @@ that is one valid such frame as `Decoder.feed` and `actuator_command` read it:
         out: float64[COMMAND_SIZE], written (C_* layout); `command_values(out.tolist())`
         gives (time_usec, lockstep flag, motor speeds rad/s, armed)
 
-numba's cache does not see edits in other modules: after changing bridge.frames or
-quadctl.state, touch this file (the byte-identity tests catch a stale cache).
+numba's cache does not see edits in other modules: after changing bridge.frames,
+quadctl.state or `bridge.mavlink._unit`, touch this file (the byte-identity tests catch a
+stale cache).
 """
 
 from __future__ import annotations
