@@ -42,6 +42,7 @@ from operator import itemgetter
 
 import numpy as np
 
+from quadctl.record import COLUMNS
 from quadctl.state import ControlOutput, Reference, VehicleState
 
 X_ATT = 0
@@ -72,6 +73,21 @@ F_STATE = 0
 F_REF = F_STATE + STATE_VEC_SIZE
 F_OUT = F_REF + REF_VEC_SIZE
 F_LAW = F_OUT + OUT_SIZE
+
+# Where each column of a record row (quadctl.record.COLUMNS, in order) is in a law's frame
+# after its step: the state it was given, the reference, and what it gave (O_SATURATED is
+# the record's 0.0 or 1.0 already).
+_COLUMNS_IN_FRAME = {
+    "t": F_STATE + X_T, "position": F_STATE + X_POS, "position_d": F_REF + R_POS,
+    "velocity": F_STATE + X_VEL, "velocity_d": F_REF + R_VEL, "attitude": F_STATE + X_ATT,
+    "attitude_d": F_OUT + O_ETA_D, "rates": F_STATE + X_RATES, "thrust": F_OUT + O_THRUST,
+    "torque": F_OUT + O_TORQUE, "omega": F_OUT + O_OMEGA, "saturated": F_OUT + O_SATURATED,
+    "surface": F_OUT + O_SURFACE, "rate_error": F_OUT + O_RATE_ERROR,
+    "disturbance_outer": F_OUT + O_D_OUTER, "disturbance_inner": F_OUT + O_D_INNER,
+}  # fmt: skip
+RECORD_IN_FRAME = np.concatenate(
+    [np.arange(_COLUMNS_IN_FRAME[name], _COLUMNS_IN_FRAME[name] + n) for name, n in COLUMNS.items()]
+)
 
 _INPUTS = struct.Struct(f"={STATE_VEC_SIZE + REF_VEC_SIZE}d")  # state_vec, ref_vec
 # The output's values, O_SATURATED read as a bool: its float64 is 1.0 or 0.0, and the byte

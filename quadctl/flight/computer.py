@@ -27,28 +27,7 @@ import numpy as np
 
 from quadctl.commands import DEFAULT_VOLUME, Event, FlightVolume, Notice
 from quadctl.control.laws import BSMC, build_law
-from quadctl.control.vectors import (
-    F_OUT,
-    F_REF,
-    F_STATE,
-    O_D_INNER,
-    O_D_OUTER,
-    O_ETA_D,
-    O_OMEGA,
-    O_RATE_ERROR,
-    O_SATURATED,
-    O_SURFACE,
-    O_THRUST,
-    O_TORQUE,
-    R_POS,
-    R_VEL,
-    X_ATT,
-    X_POS,
-    X_RATES,
-    X_T,
-    X_VEL,
-    entry_point,
-)
+from quadctl.control.vectors import RECORD_IN_FRAME, entry_point
 from quadctl.flight.estimator import (
     C_SIZE,
     M_ACCEL,
@@ -67,7 +46,6 @@ from quadctl.flight.predictor import CommandHistory, StatePredictor
 from quadctl.flight.references import Done, Flying, ReferenceManager
 from quadctl.model.dynamics import state_vector
 from quadctl.params import COMMAND_TIMEOUT_S, ESTIMATOR_SOURCES, Gains, LimitParams, VehicleParams
-from quadctl.record import COLUMNS
 from quadctl.state import ZERO3, ControlOutput, Reference, Vec3, VehicleState, elapsed
 from quadctl.trajectory import Hover, Trajectory, paper_helix
 
@@ -76,19 +54,6 @@ INITIAL_TRAJECTORIES = ("helix", "hover")
 #: over this long before the predictor holds it over its horizon.
 DISTURBANCE_TIME_CONSTANT_S = 0.05
 _pack_measure = struct.Struct(f"<{M_PACKED}d").pack_into
-# where each record column (quadctl.record.COLUMNS) starts in a law's frame after its step:
-# the state it was given, the reference, and what it gave (quadctl.control.vectors)
-_COLUMNS_IN_FRAME = {
-    "t": F_STATE + X_T, "position": F_STATE + X_POS, "position_d": F_REF + R_POS,
-    "velocity": F_STATE + X_VEL, "velocity_d": F_REF + R_VEL, "attitude": F_STATE + X_ATT,
-    "attitude_d": F_OUT + O_ETA_D, "rates": F_STATE + X_RATES, "thrust": F_OUT + O_THRUST,
-    "torque": F_OUT + O_TORQUE, "omega": F_OUT + O_OMEGA, "saturated": F_OUT + O_SATURATED,
-    "surface": F_OUT + O_SURFACE, "rate_error": F_OUT + O_RATE_ERROR,
-    "disturbance_outer": F_OUT + O_D_OUTER, "disturbance_inner": F_OUT + O_D_INNER,
-}  # fmt: skip
-RECORD_IN_FRAME = np.concatenate(
-    [np.arange(_COLUMNS_IN_FRAME[name], _COLUMNS_IN_FRAME[name] + n) for name, n in COLUMNS.items()]
-)
 
 
 @dataclass(frozen=True)

@@ -42,19 +42,14 @@ from quadctl.control.vectors import (
     F_OUT,
     F_REF,
     F_STATE,
-    O_D_INNER,
-    O_D_OUTER,
-    O_ETA_D,
     O_OMEGA,
-    O_RATE_ERROR,
     O_SATURATED,
-    O_SURFACE,
-    O_THRUST,
     O_TORQUE,
     R_ACC,
     R_POS,
     R_VEL,
     R_YAW,
+    RECORD_IN_FRAME,
     STATE_VEC_SIZE,
     X_ATT,
     X_POS,
@@ -292,60 +287,20 @@ def fly_stepwise(controller, kind, plant, disturbance, sense, path, recorder, st
     return False
 
 
-def _column_offsets() -> dict[str, int]:
-    offsets, at = {}, 0
-    for name, width in COLUMNS.items():
-        offsets[name] = at
-        at += width
-    return offsets
-
-
-# A row of the record (quadctl.record.COLUMNS, in order): the column's first double.
-_AT = _column_offsets()
-ROW_SIZE = sum(COLUMNS.values())
-C_T = _AT["t"]
-C_POS = _AT["position"]
-C_POS_D = _AT["position_d"]
-C_VEL = _AT["velocity"]
-C_VEL_D = _AT["velocity_d"]
-C_ATT = _AT["attitude"]
-C_ATT_D = _AT["attitude_d"]
-C_RATES = _AT["rates"]
-C_THRUST = _AT["thrust"]
-C_TORQUE = _AT["torque"]
-C_OMEGA = _AT["omega"]
-C_SATURATED = _AT["saturated"]
-C_SURFACE = _AT["surface"]
-C_RATE_ERROR = _AT["rate_error"]
-C_D_OUTER = _AT["disturbance_outer"]
-C_D_INNER = _AT["disturbance_inner"]
+ROW_SIZE = sum(COLUMNS.values())  # a row of the record (quadctl.record.COLUMNS, in order)
 
 _VEC = float64[::1]
 _ROWS = float64[:, ::1]
 
 
 @njit(cache=True)
-def _record_row(row, now, pd, vd, out, saturated):
-    """A step's row of the record (record.COLUMNS): the true state `now` (state-vector
-    layout), the reference, the law's output."""
-    row[C_T] = now[X_T]
-    for j in range(3):
-        row[C_POS + j] = now[X_POS + j]
-        row[C_VEL + j] = now[X_VEL + j]
-        row[C_ATT + j] = now[X_ATT + j]
-        row[C_RATES + j] = now[X_RATES + j]
-        row[C_POS_D + j] = pd[j]
-        row[C_VEL_D + j] = vd[j]
-        row[C_ATT_D + j] = out[O_ETA_D + j]
-        row[C_TORQUE + j] = out[O_TORQUE + j]
-        row[C_SURFACE + j] = out[O_SURFACE + j]
-        row[C_RATE_ERROR + j] = out[O_RATE_ERROR + j]
-        row[C_D_OUTER + j] = out[O_D_OUTER + j]
-        row[C_D_INNER + j] = out[O_D_INNER + j]
-    row[C_THRUST] = out[O_THRUST]
-    for j in range(4):
-        row[C_OMEGA + j] = out[O_OMEGA + j]
-    row[C_SATURATED] = 1.0 if saturated else 0.0
+def _record_row(row, now, frame):
+    """A step's row of the record (record.COLUMNS, as `RECORD_IN_FRAME` finds it in a
+    law's frame): the true state `now` (state-vector layout) in place of the state the law
+    saw, the reference and the law's output from the frame."""
+    for i in range(ROW_SIZE):
+        j = RECORD_IN_FRAME[i]
+        row[i] = now[j - F_STATE] if j < F_REF else frame[j]
 
 
 @njit(
@@ -404,7 +359,7 @@ def fly_chunk(kind, frame, x, omega, support, work, P, G, dt, substeps, origin, 
         metrics_row(M, t, x[X_POS : X_POS + 3], pd, out[O_OMEGA : O_OMEGA + 4], saturated,
                     out[O_TORQUE : O_TORQUE + 3])  # fmt: skip
         if record:
-            _record_row(rows[k], now, pd, vd, out, saturated)
+            _record_row(rows[k], now, frame)
         e0 = pd[0] - x[X_POS]
         e1 = pd[1] - x[X_POS + 1]
         e2 = pd[2] - x[X_POS + 2]
