@@ -130,8 +130,9 @@ class Link:
         self.peer = address
 
     def ready(self) -> bool:
-        """Whether a datagram waits to be read (UDP: FIONREAD, cheaper than a read that
-        finds nothing); True for any other link (its read will tell)."""
+        """Whether a datagram waits to be read (UDP: FIONREAD, the next datagram's size: 0.7
+        µs against 1.7 for a read that finds nothing); True for any other link (its read
+        will tell)."""
         sock = self._sock
         if sock is None:
             return True
@@ -155,11 +156,8 @@ class Link:
                 clock = time.perf_counter
                 start = clock()
                 end = start + min(self.spin, wait)
-                pending, fd = self._pending, sock.fileno()
                 while data is None and clock() < end:
-                    # FIONREAD: the next datagram's size, without recvfrom's exception
-                    # when there is none (0.7 against 1.7 µs a look)
-                    if fcntl.ioctl(fd, termios.FIONREAD, pending, True) == 0 and pending[0]:
+                    if self.ready():  # no recvfrom that raises when nothing came
                         data = self._recv_now(sock)
                 if data is not None:
                     return data
