@@ -216,6 +216,14 @@ def read(frame: bytes):
     return tuple(out.tolist()) if k.read_hil_state(frame, LTP.packed, out) else None
 
 
+def marked_signed(frame: bytes, layout: wire.WireLayout) -> bytes:
+    """`frame` with the signed flag set, its CRC redone and a (blank) 13-byte signature:
+    what reaches a reader once the link has checked the signature."""
+    body = frame[:2] + bytes((wire.mavlink2.MAVLINK_IFLAG_SIGNED,)) + frame[3:-2]
+    crc = mcrf4xx(body[1:] + bytes((layout.cls.crc_extra,)))
+    return body + crc.to_bytes(2, "little") + bytes(13)
+
+
 def decoded(frame: bytes):
     """What the decoder and bridge.mavlink's conversions give for `frame`, R_* order."""
     ((layout, v, _),) = wire.Decoder(wire.new_mavlink(1, 1)).feed(frame)
@@ -245,9 +253,7 @@ def test_the_reader_takes_what_the_decoder_takes_whole_and_leaves_the_rest():
     mav = wire.new_mavlink(3, 1)
     frame = k.StateEncoder(LTP).encode(mav, 12.5, x, (0.0, 0.0, 0.0))  # zeros cut at the end
     assert frame[1] < wire.HIL_STATE.size and read(frame) == decoded(frame)
-    body = frame[:2] + bytes((wire.mavlink2.MAVLINK_IFLAG_SIGNED,)) + frame[3:-2]
-    crc = mcrf4xx(body[1:] + bytes((wire.HIL_STATE.cls.crc_extra,)))
-    signed = body + crc.to_bytes(2, "little") + bytes(13)
+    signed = marked_signed(frame, wire.HIL_STATE)
     assert read(signed) == read(frame)  # the link has checked the signature
     corrupt = bytearray(frame)
     corrupt[20] ^= 0x01
@@ -316,9 +322,7 @@ def test_the_command_reader_takes_what_the_decoder_takes_whole_and_leaves_the_re
     no_mode = wire.HIL_ACTUATOR_CONTROLS.pack(mav, (7, 0, 0.5, *(0.0,) * 15, 0))  # zeros cut
     assert no_mode[1] < wire.HIL_ACTUATOR_CONTROLS.size
     assert command_read(no_mode) == command_decoded(no_mode) == (7, False, (0.0,) * 4, False)
-    body = frame[:2] + bytes((wire.mavlink2.MAVLINK_IFLAG_SIGNED,)) + frame[3:-2]
-    crc = mcrf4xx(body[1:] + bytes((wire.HIL_ACTUATOR_CONTROLS.cls.crc_extra,)))
-    signed = body + crc.to_bytes(2, "little") + bytes(13)
+    signed = marked_signed(frame, wire.HIL_ACTUATOR_CONTROLS)
     assert command_read(signed) == command_read(frame)  # the link has checked the signature
     corrupt = bytearray(frame)
     corrupt[30] ^= 0x01
