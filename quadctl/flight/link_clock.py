@@ -16,8 +16,7 @@ P(w) = s (w − W0) in this process's clock w. The controller never sees W0; it 
 A command that leaves at w reaches the plant at P = s (w + d↑ − W0); the plant integrates
 each period [T, T + dt] with the newest command that arrived during it, so that command
 acts from T, the last period start before its arrival (`acting_time`). The controller
-aims its commands at the middle of a period (`send_time`), where the jitter of the way
-back has the most room on both sides.
+aims its commands at `ARRIVAL_PHASE` of a period (`send_time`).
 """
 
 from __future__ import annotations
@@ -35,7 +34,7 @@ MIN_ARRIVALS = 5  # advancing states before the clock is trusted
 ARRIVAL_PHASE = 0.3
 _WINDOW_S = 1.0  # the arrival minimum looks back this far
 _SYNC_WINDOW_S = 2.0  # and the TIMESYNC samples (20 Hz: 40 round trips)
-_UPDATE_S = 0.1  # medians and the choice of W0 are refreshed this often
+_UPDATE_S = 0.1  # the median arrival offset is taken again this often (500 values)
 _DELAYS = 500  # arrivals kept for the medians (1 s at 500 Hz)
 
 
@@ -66,6 +65,7 @@ class LinkClock:
         self._block_start: float | None = None
         self._syncs: collections.deque[tuple[float, float, float]] = collections.deque()
         self._next_update = -math.inf
+        self._offset_median = math.nan  # of the arrival offsets, as last taken (`_update`)
         self.w0 = math.nan
         self.uplink = 0.0  # d↑, s
         self.downlink = 0.0  # median d↓, s
@@ -106,26 +106,33 @@ class LinkClock:
         if rtt < 0:
             return
         self._syncs.append((received, rtt, 0.5 * (sent + received) - plant_time / self.speed))
-        self._update(received)
+        self._settle(received)
 
     def age(self, t: float, wall: float) -> float:
         """How long ago (wall-clock seconds) the plant sent the state stamped `t`."""
         return (self.plant_time(wall) - t) / self.speed
 
     def _update(self, wall: float) -> None:
+        """The median arrival offset taken again (≈ 20 µs for 500), then `_settle`."""
         self._next_update = wall + _UPDATE_S
+        if self._offsets:
+            self._offset_median = statistics.median(self._offsets)
+        self._settle(wall)
+
+    def _settle(self, wall: float) -> None:
+        """W0 and the delays from the TIMESYNC window (or the arrival minimum) and the
+        median arrival offset as last taken: at each answer, and with each `_update`."""
         syncs = self._syncs
         while syncs and wall - syncs[0][0] > _SYNC_WINDOW_S:
             syncs.popleft()
         arrival_min = min(self._block_min, self._previous_min)
-        offsets = self._offsets
         if syncs:
             self.w0 = min(syncs, key=lambda s: s[1])[2]
             self.round_trip = statistics.median(s[1] for s in syncs)
         elif math.isfinite(arrival_min):
             self.w0 = arrival_min
-        if offsets and math.isfinite(self.w0):
-            self.downlink = max(0.0, statistics.median(offsets) - self.w0)
+        if math.isfinite(self._offset_median) and math.isfinite(self.w0):
+            self.downlink = max(0.0, self._offset_median - self.w0)
             if syncs:
                 self.uplink = max(0.0, self.round_trip - self.downlink)
             else:
