@@ -32,8 +32,8 @@ time, flight events (a mission item reached) and notices (STATUSTEXT) as they ha
 - Bad input (garbage, bad CRC, non-finite values) is counted and ignored, on both links.
 - Zenoh (SPEC §5), when a session is given: commands are decoded and validated on zenoh's
   threads and flown through the FlightComputer's ReferenceManager; the state is published
-  at `outbox.STATE_HZ` of wall-clock time, status events as they happen, and the
-  liveliness token is held while the daemon runs.
+  at `outbox.STATE_HZ` of wall-clock time (a fleet's vehicles at `FLEET_STATE_HZ`), status
+  events as they happen, and the liveliness token is held while the daemon runs.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.gcs import GcsServer, ParameterStore
 from quadctl.flight.intake import Kind, PlantIntake, Verdict
 from quadctl.flight.link_clock import LinkClock, LinkHealth, RecentSamples
-from quadctl.flight.outbox import STATE_HZ, Outbox, next_on_grid
+from quadctl.flight.outbox import FLEET_STATE_HZ, Outbox, next_on_grid
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
@@ -73,9 +73,10 @@ FAILSAFES_KEPT = 100  # the report names the first this many
 RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop signal
 PUBLISH_SLACK_S = 4e-4  # a fleet's loop publishes held zenoh states with this much time free
 PLAN_SLACK_S = 1.5e-3  # and one that carries the plan with this much
-# or once they have waited one period of the zenoh state: a busy fleet's states then still
-# go out at least every two periods, 25 Hz (the SPEC asks for 20 at the least)
-HOLD_MAX_S = 1.0 / STATE_HZ
+# or once they have waited HOLD_MAX_S: a busy fleet's states, due on a grid of
+# 1 / FLEET_STATE_HZ (40 ms), then still go out within 40 + 5 ms and two control periods
+# of each other, at 20 Hz or more (the SPEC's least)
+HOLD_MAX_S = 0.005
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most
@@ -683,6 +684,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
         for i, daemon in enumerate(daemons):
             daemon.outbox.phase = i / len(daemons)  # their periodic work spread over time
             daemon.hold_publications = True
+            daemon.outbox.state_period = 1.0 / FLEET_STATE_HZ
             daemon.start()
             daemon.plant.timeout = 0.0
             selector.register(daemon.plant.fileno(), selectors.EVENT_READ, daemon)

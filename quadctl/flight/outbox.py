@@ -34,6 +34,9 @@ LINK_STATUS_S = 1.0
 DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
 DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+#: A fleet's, each vehicle: the SPEC's 20 with room. One publication costs ≈ 0.2 ms of the
+#: core that serves every vehicle: at 50 Hz they took ≈ 15 % of a 20-vehicle controller.
+FLEET_STATE_HZ = 25.0
 HEALTH_S = 0.1  # the zenoh state's link health is taken again this often (wall clock)
 PLAN_S = 1.0  # the plan is published again this often (wall clock), and on every new one
 
@@ -67,6 +70,7 @@ class Outbox:
         self.next_heartbeat = 0.0  # wall time
         self._next_link_status = 0.0
         self._next_state_pub = 0.0
+        self.state_period = 1.0 / STATE_HZ  # wall-clock seconds between zenoh states
         self._next_plan_pub = 0.0
         self._link_degraded = False
         self._health: dict = {}
@@ -124,7 +128,7 @@ class Outbox:
     def offer_state(
         self, state: VehicleState, ref: Reference, out: ControlOutput, now: float
     ) -> None:
-        """A step's state: held for `publish_held` when a zenoh state is due (`STATE_HZ`).
+        """A step's state: held for `publish_held` when a zenoh state is due (`state_period`).
         A newer one replaces it; its wait counts from the first held."""
         if self.zenoh is None or now < self._next_state_pub:
             return
@@ -164,7 +168,7 @@ class Outbox:
         """The state (with its reference, the link's health and the nearest vehicle), the
         separations crossed, and the plan when due."""
         link = self.zenoh
-        self._next_state_pub = next_on_grid(now, 1.0 / STATE_HZ, self.phase)
+        self._next_state_pub = next_on_grid(now, self.state_period, self.phase)
         p, pd = state.position, ref.position
         monitor = self.monitor
         link.publish_state(

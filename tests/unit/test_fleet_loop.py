@@ -16,7 +16,7 @@ from bridge import schemas
 from quadctl.fleet.separation import SeparationMonitor
 from quadctl.flight.daemon import HOLD_MAX_S, PLAN_SLACK_S, PUBLISH_SLACK_S, publish_held
 from quadctl.flight.link_clock import LinkClock, LinkHealth
-from quadctl.flight.outbox import HEALTH_S, Outbox, next_on_grid
+from quadctl.flight.outbox import FLEET_STATE_HZ, HEALTH_S, Outbox, next_on_grid
 from quadctl.state import ZERO3, ControlOutput, Reference, VehicleState
 
 DT = 0.002
@@ -112,6 +112,7 @@ def fleet_outbox(phase: float = 0.0) -> Outbox:
     outbox = Outbox("t", None, None, None, None, None, SeparationMonitor("uav1"),
                     LinkHealth(DT), LinkClock(DT), False)  # fmt: skip
     outbox.zenoh, outbox.phase = ZenohLink(), phase
+    outbox.state_period = 1.0 / FLEET_STATE_HZ  # as `run_fleet` sets it
     return outbox
 
 
