@@ -559,7 +559,8 @@ class PlantDaemon:
         where = self.vehicles[0].link.url
         if self.fleet:
             n = len(self.vehicles)
-            where = f"{where} and the next {n - 1} ports ({n} vehicles)"
+            ports = "port" if n == 2 else f"{n - 1} ports"
+            where = f"{where} and the next {ports} ({n} vehicles)"
         print(
             f"plant: listening on {where}, {mode}, {cfg.rate:g} Hz, "
             f"scenario {cfg.scenario}, sending {message}",

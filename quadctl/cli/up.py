@@ -211,6 +211,17 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
     return plant, controllers
 
 
+def arrangement(controller_processes: str, n: int) -> str:
+    """Which arrangement a fleet's controllers fly in, said once at the start."""
+    if controller_processes == "one":
+        return (
+            f"the {n} controllers in one process (`controller --vehicles {n}`: one loop, "
+            "one zenoh session; it flies the most vehicles in real time on every N "
+            "bench/bench_fleet.py tried; --controller-processes each for a process each)"
+        )
+    return f"a controller process for each of the {n} vehicles (--controller-processes each)"
+
+
 def _connect_to(cmd: list[str], router: str) -> None:
     """A fleet meets its senders at up's router (unless --zenoh-config names another)."""
     if "--zenoh-endpoint" in cmd:
@@ -555,6 +566,8 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
         flight.procs.append(_start_plain_router(router))
         print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
               f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip
+    if args.vehicles > 1:
+        print(f"up: {arrangement(args.controller_processes, args.vehicles)}", file=sys.stderr)
     for cmd in controller_cmds:
         controller = spawn(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
         flight.controllers.append(controller)

@@ -24,6 +24,7 @@ from sitl_harness import (
 
 from bridge import schemas
 from plant.daemon import fleet_url, grid_starts
+from quadctl.cli.up import arrangement
 from quadctl.record import TRUTH_FILE, load
 
 SECONDS = "2"
@@ -82,7 +83,8 @@ def test_one_controller_process_flies_the_fleet_as_a_process_each_does(tmp_path)
     """The fleet's controllers in one process (`up`'s default: `controller --vehicles 2`)
     and as a process each fly bit-identical truths (lockstep, scenario II); the one
     process writes each vehicle's tlog and record under OUT/uav<i>/ and its GCS telemetry
-    reaches one 14550-style link under system ids 1 and 2."""
+    reaches one 14550-style link under system ids 1 and 2; `up` says which arrangement
+    it flies."""
     gcs = Listener()
     truths = {}
     try:
@@ -95,6 +97,7 @@ def test_one_controller_process_flies_the_fleet_as_a_process_each_does(tmp_path)
                 capture_output=True, text=True, timeout=180,
             )  # fmt: skip
             assert up.returncode == 0, up.stderr[-3000:]
+            assert f"up: {arrangement(processes, 2)}" in up.stderr  # said, as run
             assert [v["name"] for v in json.loads(up.stdout)["vehicles"]] == ["uav1", "uav2"]
             truths[processes] = [np.load(out / f"uav{k}" / TRUTH_FILE) for k in (1, 2)]
             for k in (1, 2):
