@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import subprocess
@@ -69,6 +70,9 @@ def fly(
             rec = load(out / f"uav{k + 1}" if n > 1 else out)
             err = rec["position_d"] - rec["position"]
             judged = err[rec["t"] >= 5.0]
+            if len(judged) == 0:  # a flight of 5 s or less: nothing to judge
+                worst = math.nan
+                continue
             worst = max(worst, float(np.sqrt(np.mean(judged**2, axis=0)).max()))
         return report, worst, _cpu_per_vehicle(samples, n)
 
@@ -243,6 +247,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--no-floor", action="store_true", help="skip the per-vehicle costs")
     args = parser.parse_args()
+    if args.seconds <= 5.0:
+        parser.error("--seconds must be more than 5: the RMS is judged after 5 s")
     if 1 in args.realtime:
         parser.error("--realtime counts from N = 2 (one vehicle: bench_sitl.py)")
     if not args.no_floor:
