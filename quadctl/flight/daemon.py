@@ -60,7 +60,7 @@ from quadctl.flight.computer import EstimatorSettings, FlightComputer
 from quadctl.flight.gcs import GcsServer, ParameterStore
 from quadctl.flight.intake import Kind, PlantIntake, Verdict
 from quadctl.flight.link_clock import LinkClock, LinkHealth, RecentSamples
-from quadctl.flight.outbox import FLEET_STATE_HZ, Outbox, next_on_grid
+from quadctl.flight.outbox import FLEET_STATE_HZ, STATE_HZ_LEAST, Outbox, next_on_grid
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
@@ -74,9 +74,9 @@ RECV_TIMEOUT_S = 0.01  # bounds failsafe detection and the reaction to a stop si
 PUBLISH_SLACK_S = 4e-4  # a fleet's loop publishes held zenoh states with this much time free
 PLAN_SLACK_S = 1.5e-3  # and one that carries the plan with this much
 # or once they have waited HOLD_MAX_S: a busy fleet's states, due on a grid of
-# 1 / FLEET_STATE_HZ (40 ms), then still go out within 40 + 5 ms and two control periods
-# of each other, at 20 Hz or more (the SPEC's least)
-HOLD_MAX_S = 0.005
+# 1 / FLEET_STATE_HZ, then still go out within that, HOLD_MAX_S and two control periods
+# (5 ms kept for them) of each other, at STATE_HZ_LEAST or more (the SPEC's least)
+HOLD_MAX_S = 1.0 / STATE_HZ_LEAST - 1.0 / FLEET_STATE_HZ - 0.005
 TIMESYNC_S = 0.05  # real time: a TIMESYNC request to the plant this often
 GCS_POLL_S = 0.002  # the GCS link is read this often (wall clock)
 GCS_READS = 32  # datagrams taken from it per read, at most

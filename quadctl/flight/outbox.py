@@ -34,6 +34,7 @@ LINK_STATUS_S = 1.0
 DEGRADED_LOSS = 0.1  # a second with this fraction of the states lost: link degraded
 DEGRADED_AGE_MS = 50.0  # or with states this old on arrival (p99)
 STATE_HZ = 50.0  # zenoh state publications per wall-clock second
+STATE_HZ_LEAST = 20.0  # the SPEC's least (§5)
 #: A fleet's, each vehicle: the SPEC's 20 with room. One publication costs ≈ 0.2 ms of the
 #: core that serves every vehicle: at 50 Hz they took ≈ 15 % of a 20-vehicle controller.
 FLEET_STATE_HZ = 25.0

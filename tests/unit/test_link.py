@@ -6,17 +6,13 @@ import socket
 import threading
 import time
 
+from sitl_harness import free_udp_port
+
 from bridge.link import Link
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 def test_a_link_says_whether_a_datagram_waits_and_the_spin_takes_one_as_it_comes():
-    port = free_port()
+    port = free_udp_port()
     link = Link(f"udpin:127.0.0.1:{port}", 0.0, spin=0.5)
     sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
