@@ -62,7 +62,7 @@ from bridge.wire_kernels import (
 from quadctl.model.disturbances import for_scenario
 from quadctl.model.dynamics import Quadrotor
 from quadctl.params import COMMAND_TIMEOUT_S, VehicleParams
-from quadctl.processes import settle_heap
+from quadctl.processes import QuietHeap, settle_heap
 from quadctl.record import TruthRecorder
 from quadctl.state import ZERO3, Vec3
 
@@ -413,6 +413,7 @@ class PlantDaemon:
         self._next_heartbeat = 0.0
         self._started = time.perf_counter()
         self._by_fd = {v.link.fileno(): v for v in vehicles}
+        self.heap = QuietHeap()
 
     @property
     def t(self) -> float:
@@ -503,7 +504,9 @@ class PlantDaemon:
             for v in vehicles:
                 v.step()
             self.steps += 1
-            self._heartbeat(time.perf_counter())
+            now = time.perf_counter()
+            self._heartbeat(now)
+            self.heap.tend(now)
 
     def _run_realtime(self) -> None:
         period = self.dt / self.cfg.speed_factor
@@ -545,7 +548,9 @@ class PlantDaemon:
             first = False
             for v in vehicles:
                 v.send_state()
-            self._heartbeat(clock())
+            now = clock()
+            self._heartbeat(now)
+            self.heap.tend(now)  # while the controllers compute
             deadline += period
 
     def run(self) -> int:
@@ -569,12 +574,14 @@ class PlantDaemon:
         )
         try:
             if self._wait_for_controllers():
+                self.heap.begin()
                 self._started = time.perf_counter()
                 if cfg.realtime:
                     self._run_realtime()
                 else:
                     self._run_lockstep()
         finally:
+            self.heap.end()
             for v in self.vehicles:
                 v.link.close()
             if self.fleet:

@@ -12,11 +12,13 @@ from __future__ import annotations
 import ctypes
 import gc
 import io
+import math
 import os
 import signal
 import subprocess
 import sys
 import threading
+import time
 
 PARENT_ENV = "QUADCTL_PARENT_PID"
 _PR_SET_PDEATHSIG = 1
@@ -90,6 +92,48 @@ def settle_heap() -> None:
     each in the first second, 1–22 with this)."""
     gc.collect()
     gc.freeze()
+
+
+#: A flight loop under `QuietHeap` collects this often (wall-clock seconds).
+HEAP_COLLECT_S = 10.0
+
+
+class QuietHeap:
+    """A flight loop's heap: settled, then no automatic collections while it flies
+    (`begin` to `end`), and one full collection every `every` seconds of wall
+    time when the loop calls `tend`. Automatic collections, triggered by allocation
+    counts, stopped a loop at any moment: in a 20-vehicle controller, 116 young
+    collections and 10 of the middle generation in 20 s, 0.2 ms (p50) and up to 7 ms
+    each, every vehicle waiting. A flight makes no reference cycles (one flown with
+    collection off leaves none to collect at its end), so the scheduled collection finds
+    little and takes < 1 ms; it stays, should some path make them. Automatic collection
+    comes back at `end`."""
+
+    def __init__(self, every: float = HEAP_COLLECT_S):
+        self.every = every
+        self.collections = 0  # those `tend` made
+        self._next = math.inf
+        self._was_enabled = True
+
+    def begin(self) -> None:
+        """The loop starts, its start-up's objects made (the vehicles' zenoh keys among
+        them): the heap settled again (`settle_heap`), automatic collection stopped."""
+        settle_heap()
+        self._was_enabled = gc.isenabled()
+        gc.disable()
+        self._next = time.perf_counter() + self.every
+
+    def tend(self, now: float) -> None:
+        """A full collection if one is due at `now` (time.perf_counter)."""
+        if now >= self._next:
+            self._next = now + self.every
+            self.collections += 1
+            gc.collect()
+
+    def end(self) -> None:
+        """The loop has ended: automatic collection as before `begin`."""
+        if self._was_enabled:
+            gc.enable()
 
 
 def release_free_memory() -> None:

@@ -64,7 +64,7 @@ from quadctl.flight.outbox import FLEET_STATE_HZ, STATE_HZ_LEAST, Outbox, next_o
 from quadctl.flight_log import LiveChannels
 from quadctl.metrics import MetricsStream
 from quadctl.params import Gains, VehicleParams
-from quadctl.processes import settle_heap
+from quadctl.processes import QuietHeap, settle_heap
 from quadctl.record import Recorder, columns_of
 from quadctl.state import ControlOutput, VehicleState
 
@@ -479,11 +479,13 @@ class ControllerDaemon:
         clock = time.perf_counter
         plant = self.plant
         watch = None
+        heap = QuietHeap()
         settle_heap()  # before it says what runs: from then on it is ready
         try:
             self.start()
             if self.zenoh is not None:
                 watch = FleetWatch(self.zenoh_session, [self.monitor])
+            heap.begin()
             while self.running(clock()):
                 plant.timeout = min(RECV_TIMEOUT_S, max(0.0, self.due - clock()))
                 data = plant.recv()
@@ -492,7 +494,9 @@ class ControllerDaemon:
                     self.receive(data, now)
                     now = clock()
                 self.service(now)
+                heap.tend(now)
         finally:
+            heap.end()
             if watch is not None:
                 watch.close()
             self.close()
@@ -679,6 +683,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
     selector = selectors.SelectSelector()
     watch = None
     active: list[ControllerDaemon] = []
+    heap = QuietHeap()
     settle_heap()  # before the daemons say what runs: from then on they are ready
     try:
         for i, daemon in enumerate(daemons):
@@ -691,6 +696,7 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
             active.append(daemon)
         if session is not None:
             watch = FleetWatch(session, [d.monitor for d in daemons])
+        heap.begin()
         while active:
             now = clock()
             wait = min(d.due for d in active) - now
@@ -716,7 +722,9 @@ def run_fleet(daemons: list[ControllerDaemon], session=None) -> int:
                     daemon.publish(now)
                     daemon.close()
             publish_held(active, clock)
+            heap.tend(now)
     finally:
+        heap.end()
         if watch is not None:
             watch.close()
         for daemon in active:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from quadctl.cli.main import main
-from quadctl.processes import release_free_memory, run_when_idle, settle_heap
+from quadctl.processes import QuietHeap, release_free_memory, run_when_idle, settle_heap
 
 
 def test_a_finished_command_ignores_stop_signals(capsys):
@@ -67,6 +67,36 @@ def test_a_settled_heap_leaves_the_start_up_objects_out_of_every_collection():
         assert gc.collect() == 0  # the cycle went before the freeze
     finally:
         gc.unfreeze()
+
+
+class _Node:
+    """A weakly referenced object, to see when a cycle through it is collected."""
+
+
+def test_a_quiet_heap_collects_only_when_tended_then_gives_automatic_collection_back():
+    """While a loop flies (`QuietHeap.begin` to `end`) allocations trigger no collection:
+    a cycle stays until `tend` is due, which collects it; `end` turns collection on."""
+    import gc
+    import weakref
+
+    heap = QuietHeap(every=5.0)
+    try:
+        heap.begin()
+        node = _Node()
+        node.cycle = node
+        ref = weakref.ref(node)
+        del node
+        kept = [[i] for i in range(20_000)]  # enough to trigger young collections
+        assert ref() is not None, "an automatic collection ran inside the quiet heap"
+        heap.tend(time.perf_counter())  # not due yet
+        assert ref() is not None and heap.collections == 0
+        heap.tend(time.perf_counter() + 5.0)
+        assert ref() is None and heap.collections == 1
+        assert len(kept) == 20_000
+    finally:
+        heap.end()
+        gc.unfreeze()
+    assert gc.isenabled()
 
 
 def test_a_thread_runs_when_idle_and_comes_back_to_normal_priority():
