@@ -62,6 +62,23 @@ def ignore_stop_signals() -> None:
     gc.freeze()
 
 
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on, in order (all of them where Linux's affinity
+    calls are not available)."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except AttributeError:
+        return list(range(os.cpu_count() or 1))
+
+
+def pin_to_cpu(cpu: int) -> None:
+    """The calling thread runs on CPU `cpu` only, and so do the threads it starts after
+    (Linux: the threads already started keep their CPUs). A real-time fleet's plant and
+    controller loops each keep a core: otherwise the plant's SCHED_FIFO period preempted
+    the controller wherever the scheduler had put them."""
+    os.sched_setaffinity(0, {cpu})
+
+
 def run_when_idle(idle: bool = True) -> bool:
     """The calling thread under SCHED_IDLE (`idle`: it gets a core only when nothing else
     wants it, and a waking real-time plant or controller takes the core from it at once)

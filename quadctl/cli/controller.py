@@ -13,6 +13,7 @@ from quadctl.cli.daemon_options import (
     GCS_URL,
     PLANT_PORT,
     TRAJECTORY_CHOICES,
+    add_cpu,
     add_foxglove,
     add_ground_station,
     add_home,
@@ -52,6 +53,7 @@ def cmd_controller(args) -> int:
     compiled.load(lambda text: print(f"controller: {text}", file=sys.stderr, flush=True))
     from bridge.link import LinkError
     from quadctl.flight.daemon import ControllerDaemon, run_fleet
+    from quadctl.processes import pin_to_cpu
 
     check_on_ground(args)
     names = _fleet_names(args)
@@ -94,6 +96,8 @@ def cmd_controller(args) -> int:
             if view is not None:
                 daemons[-1].live = view.vehicle(f"/{name}" if fleet else "")
         followers = _mcap_followers(args, names, fleet)
+        if args.cpu is not None:  # the loop's thread only: the followers keep every CPU
+            pin_to_cpu(args.cpu)
         try:
             status = run_fleet(daemons, session) if fleet else daemons[0].run()
         finally:
@@ -413,6 +417,7 @@ def add_parser(sub) -> None:
                    "the report fitted to the flight (`up` passes it: it fits its report to "
                    "the plant's true states)")  # fmt: skip
     add_home(p)
+    add_cpu(p, "the controller's loop (every vehicle's, with --vehicles)")
     p.add_argument(
         "--estimator",
         choices=ESTIMATOR_SOURCES,

@@ -60,6 +60,31 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     )
 
 
+def cpu_number(text: str) -> int:
+    """--cpu: a CPU this process may run on."""
+    from quadctl.processes import usable_cpus
+
+    cpus = usable_cpus()
+    try:
+        cpu = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a CPU number, got {text!r}") from None
+    if cpu not in cpus:
+        listed = ", ".join(map(str, cpus))
+        raise argparse.ArgumentTypeError(f"CPU {cpu} is not one this process may use ({listed})")
+    return cpu
+
+
+def add_cpu(p: argparse.ArgumentParser, loop: str) -> None:
+    p.add_argument(
+        "--cpu",
+        type=cpu_number,
+        metavar="N",
+        help=f"run {loop} on CPU N only (`up` gives a real-time fleet's plant and its "
+        "controllers a CPU each, so the plant's deadlines do not preempt the controllers)",
+    )
+
+
 def add_home(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--home",

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from quadctl.cli.daemon_options import (
     STATE_MESSAGE_CHOICES,
+    add_cpu,
     add_home,
     add_rate,
     add_realtime,
@@ -46,6 +47,7 @@ def cmd_plant(args) -> int:
         fleet_url,
     )
     from quadctl.params import load_vehicle
+    from quadctl.processes import pin_to_cpu
 
     vehicle = load_vehicle(args.vehicle_file)
     settings = PlantSettings(
@@ -87,6 +89,8 @@ def cmd_plant(args) -> int:
     ]
     if args.rt_priority is not None:
         _real_time_priority(args.rt_priority)
+    if args.cpu is not None:
+        pin_to_cpu(args.cpu)
     return PlantDaemon(vehicles, settings).run()
 
 
@@ -196,6 +200,7 @@ def add_parser(sub) -> None:
     )
     add_rate(p, "500 Hz")
     add_realtime(p)
+    add_cpu(p, "the plant's loop")
     p.add_argument(
         "--spin-ms",
         type=non_negative_float,

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from quadctl.cli.daemon_options import add_cpu
+
 
 def cmd_router(args) -> int:
+    from quadctl.processes import pin_to_cpu
     from quadctl.zenoh_router import run_router
 
+    if args.cpu is not None:  # before the session: its threads too
+        pin_to_cpu(args.cpu)
     return run_router(args.listen, args.zenoh_config)
 
 
@@ -28,4 +33,5 @@ def add_parser(sub) -> None:
         help="the router's zenoh configuration (TLS, user/password, ACL: the router.json5 "
         "of `quadctl secure init`); file names in it are relative to it",
     )
+    add_cpu(p, "the router (all its threads)")
     p.set_defaults(func=cmd_router)

@@ -53,7 +53,7 @@ from quadctl.cli.options import (
     positive_float,
     positive_int,
 )
-from quadctl.processes import spawn
+from quadctl.processes import spawn, usable_cpus
 
 if TYPE_CHECKING:
     from quadctl.flight_log import FlightFollower
@@ -193,7 +193,7 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
             k = cmd.index("--vehicle")
             del cmd[k : k + 2]
         _connect_to(cmd, router)
-        return plant, [[*cmd, "--vehicles", str(n)]]
+        return _placed(args, plant, [[*cmd, "--vehicles", str(n)]])
     controllers = []
     for i in range(n):
         name = f"uav{i + 1}"
@@ -208,7 +208,40 @@ def _fleet_commands(args, port: int, out: Path, router: str) -> tuple[list[str],
             cmd[cmd.index("--foxglove") + 1] = str(args.foxglove + i)
         _connect_to(cmd, router)
         controllers.append([*cmd, "--instance", str(i)])
-    return plant, controllers
+    return _placed(args, plant, controllers)
+
+
+def fleet_cpus(args) -> tuple[int, list[int]] | None:
+    """A real-time fleet on two CPUs or more: the CPU of the plant and the router, and
+    those of the controller processes (each the next, in turn); None otherwise (the
+    scheduler places them). Kept apart, the plant's SCHED_FIFO period no longer preempts
+    the controllers (20 vehicles by hand, three pairs: 4-7 deadlines missed against 32-74,
+    the worst vehicle commanded 11 points more)."""
+    cpus = usable_cpus()
+    if args.vehicles < 2 or not realtime(args) or len(cpus) < 2:
+        return None
+    return cpus[0], cpus[1:]
+
+
+def placement(cpus: tuple[int, list[int]]) -> str:
+    """Where a real-time fleet's processes run, said once at the start."""
+    mine = ", ".join(map(str, cpus[1]))
+    return (
+        f"the plant and the router on CPU {cpus[0]}, the controllers on CPU {mine} "
+        "(--cpu: the plant's deadlines do not preempt the controllers)"
+    )
+
+
+def _placed(args, plant: list[str], controllers: list[list[str]]):
+    """The command lines with their `--cpu` (`fleet_cpus`), if any."""
+    cpus = fleet_cpus(args)
+    if cpus is None:
+        return plant, controllers
+    plant = [*plant, "--cpu", str(cpus[0])]
+    others = cpus[1]
+    return plant, [
+        [*cmd, "--cpu", str(others[k % len(others)])] for k, cmd in enumerate(controllers)
+    ]
 
 
 def arrangement(controller_processes: str, n: int) -> str:
@@ -345,14 +378,15 @@ def _host_port(endpoint: str) -> tuple[str, int]:
     return host.strip("[]"), int(port)
 
 
-def _start_router(secure: str) -> subprocess.Popen:
-    """The secure setup's router, once it accepts connections."""
+def _start_router(secure: str, cpu: list[str]) -> subprocess.Popen:
+    """The secure setup's router (`cpu`: its --cpu option, if any), once it accepts
+    connections."""
     config = Path(secure) / "router.json5"
     host, port = _router_endpoint(config)
     if not _port_free(port, host, socket.SOCK_STREAM):
         raise UsageError(f"the router's port {host}:{port} ({config}) is already in use")
     router = spawn(
-        [sys.executable, "-m", "quadctl", "router", "--zenoh-config", str(config)],
+        [sys.executable, "-m", "quadctl", "router", "--zenoh-config", str(config), *cpu],
         stdin=subprocess.DEVNULL,
     )
     _wait_listening(host, port, router, f"{host}:{port}")
@@ -364,11 +398,12 @@ def _start_router(secure: str) -> subprocess.Popen:
     return router
 
 
-def _start_plain_router(endpoint: str) -> subprocess.Popen:
-    """A fleet's meeting point: `quadctl router` on `endpoint`, once it accepts connections."""
+def _start_plain_router(endpoint: str, cpu: list[str]) -> subprocess.Popen:
+    """A fleet's meeting point: `quadctl router` on `endpoint` (`cpu`: its --cpu option,
+    if any), once it accepts connections."""
     host, port = _host_port(endpoint)
     router = spawn(
-        [sys.executable, "-m", "quadctl", "router", "--listen", endpoint],
+        [sys.executable, "-m", "quadctl", "router", "--listen", endpoint, *cpu],
         stdin=subprocess.DEVNULL,
     )
     _wait_listening(host, port, router, endpoint)
@@ -560,14 +595,18 @@ def _start(args, flight: _Flight, plant_cmd, controller_cmds, router: str | None
     listening, compiling = threading.Event(), threading.Event()
     flight.relay = _relay(plant.stderr, flight.plant_summaries, listening, compiling)
     _wait_plant(plant, listening, compiling)
+    cpus = fleet_cpus(args)
+    router_cpu = [] if cpus is None else ["--cpu", str(cpus[0])]
     if args.secure:
-        flight.procs.append(_start_router(args.secure))
+        flight.procs.append(_start_router(args.secure, router_cpu))
     elif router is not None and args.zenoh_config is None and args.zenoh_connect is None:
-        flight.procs.append(_start_plain_router(router))
+        flight.procs.append(_start_plain_router(router, router_cpu))
         print(f"up: {args.vehicles} vehicles; send commands with --vehicle uavN "
               f"--zenoh-endpoint {router}", file=sys.stderr)  # fmt: skip
     if args.vehicles > 1:
         print(f"up: {arrangement(args.controller_processes, args.vehicles)}", file=sys.stderr)
+    if cpus is not None:
+        print(f"up: {placement(cpus)}", file=sys.stderr)
     for cmd in controller_cmds:
         controller = spawn(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
         flight.controllers.append(controller)

@@ -24,7 +24,8 @@ from sitl_harness import (
 
 from bridge import schemas
 from plant.daemon import fleet_url, grid_starts
-from quadctl.cli.up import arrangement
+from quadctl.cli.up import arrangement, placement
+from quadctl.processes import usable_cpus
 from quadctl.record import TRUTH_FILE, load
 
 SECONDS = "2"
@@ -141,6 +142,9 @@ def test_a_realtime_fleet_of_five_stays_on_its_paths(tmp_path):
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert up.returncode == 0, up.stderr[-3000:]
+    cpus = usable_cpus()
+    if len(cpus) >= 2:  # the plant kept apart from the controllers, and said
+        assert f"up: {placement((cpus[0], cpus[1:]))}" in up.stderr
     report = json.loads(up.stdout)
     assert report_violations(report, "up_fleet_report") == []  # the real-time keys typed too
     print(f"\nplant: {report['plant']}")

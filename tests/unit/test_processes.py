@@ -17,7 +17,14 @@ import numpy as np
 import pytest
 
 from quadctl.cli.main import main
-from quadctl.processes import QuietHeap, release_free_memory, run_when_idle, settle_heap
+from quadctl.processes import (
+    QuietHeap,
+    pin_to_cpu,
+    release_free_memory,
+    run_when_idle,
+    settle_heap,
+    usable_cpus,
+)
 
 
 def test_a_finished_command_ignores_stop_signals(capsys):
@@ -97,6 +104,24 @@ def test_a_quiet_heap_collects_only_when_tended_then_gives_automatic_collection_
         heap.end()
         gc.unfreeze()
     assert gc.isenabled()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="Linux's affinity calls")
+def test_a_pinned_thread_runs_on_its_cpu_and_the_others_keep_theirs():
+    """`pin_to_cpu` pins the calling thread (the flight loop's), not the threads already
+    running (a controller's log followers, zenoh's): they keep every CPU."""
+    cpus = usable_cpus()
+    seen = []
+
+    def body():
+        pin_to_cpu(cpus[-1])
+        seen.append(os.sched_getaffinity(0))
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    thread.join(timeout=10)
+    assert seen == [{cpus[-1]}]
+    assert sorted(os.sched_getaffinity(0)) == cpus  # this thread's are as they were
 
 
 def test_a_thread_runs_when_idle_and_comes_back_to_normal_priority():
