@@ -119,12 +119,13 @@ class QuietHeap:
     """A flight loop's heap: settled, then no automatic collections while it flies
     (`begin` to `end`), and one full collection every `every` seconds of wall
     time when the loop calls `tend`. Automatic collections, triggered by allocation
-    counts, stopped a loop at any moment: in a 20-vehicle controller, 116 young
-    collections and 10 of the middle generation in 20 s, 0.2 ms (p50) and up to 7 ms
-    each, every vehicle waiting. A flight makes no reference cycles (one flown with
-    collection off leaves none to collect at its end), so the scheduled collection finds
-    little and takes < 1 ms; it stays, should some path make them. Automatic collection
-    comes back at `end`."""
+    counts, stopped a loop at any moment: in a 20-vehicle controller, 116-152 young
+    collections and 10-13 of the middle generation in 20 s, 0.2 ms (p50) and up to
+    8.7 ms each, every vehicle waiting. A flight makes no reference cycles (one flown
+    with collection off leaves none to collect at its end), so the scheduled collection
+    frees nothing; it only walks what the last 10 s made and kept (7-9 ms at 20
+    vehicles, nearly all the tuples of the fleet's plans; 0.04 ms in the plant). It
+    stays, should some path make cycles. Automatic collection comes back at `end`."""
 
     def __init__(self, every: float = HEAP_COLLECT_S):
         self.every = every
